@@ -1,0 +1,242 @@
+//! Plain data types shared by both backends. Units are SI (metres, radians);
+//! points are in the frame of the sensor that produced them unless a name
+//! says otherwise.
+
+use crate::error::{ComputeError, Result};
+
+/// A 3D point in metres. `f32` like the sensor data and the GPU buffers.
+pub type Point3 = [f32; 3];
+
+/// Pinhole intrinsics of a rectified camera (ROS `CameraInfo.k`).
+/// The optical frame has +x right, +y down, +z forward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// The Kinect v1 / virtual Kinect default (640x480, f = 525 px).
+    pub const KINECT_640X480: Intrinsics = Intrinsics {
+        width: 640,
+        height: 480,
+        fx: 525.0,
+        fy: 525.0,
+        cx: 319.5,
+        cy: 239.5,
+    };
+
+    pub fn validate(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 {
+            return Err(ComputeError::invalid("camera_info.width", "image size is zero"));
+        }
+        if self.width > 16384 || self.height > 16384 {
+            return Err(ComputeError::invalid(
+                "camera_info.width",
+                format!("image size {}x{} exceeds 16384", self.width, self.height),
+            ));
+        }
+        for (field, v) in [("camera_info.k[0] (fx)", self.fx), ("camera_info.k[4] (fy)", self.fy)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ComputeError::invalid(field, format!("focal length {v} must be finite and > 0")));
+            }
+        }
+        for (field, v) in [("camera_info.k[2] (cx)", self.cx), ("camera_info.k[5] (cy)", self.cy)] {
+            if !v.is_finite() {
+                return Err(ComputeError::invalid(field, "principal point must be finite"));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn pixel_count(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// Project a point in the optical frame to the nearest pixel, if it lies
+    /// in front of the camera and inside the image.
+    pub fn project(&self, p: Point3) -> Option<(u32, u32)> {
+        let z = p[2] as f64;
+        if !(z > 0.0) {
+            return None;
+        }
+        let u = (self.fx * p[0] as f64 / z + self.cx).round();
+        let v = (self.fy * p[1] as f64 / z + self.cy).round();
+        if u < 0.0 || v < 0.0 || u >= self.width as f64 || v >= self.height as f64 {
+            return None;
+        }
+        Some((u as u32, v as u32))
+    }
+}
+
+/// A depth image in metres along the optical axis (REP 118 `32FC1`).
+/// Zero, negative and non-finite values mean "no depth".
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthImage {
+    pub width: u32,
+    pub height: u32,
+    pub depth_m: Vec<f32>,
+}
+
+impl DepthImage {
+    /// From raw `16UC1` millimetres (0 = invalid).
+    pub fn from_millimetres(width: u32, height: u32, depth_mm: &[u16]) -> Self {
+        let depth_m = depth_mm
+            .iter()
+            .map(|&d| if d == 0 { f32::NAN } else { d as f32 * 1e-3 })
+            .collect();
+        Self { width, height, depth_m }
+    }
+
+    pub fn validate_against(&self, k: &Intrinsics) -> Result<()> {
+        k.validate()?;
+        if self.width != k.width || self.height != k.height {
+            return Err(ComputeError::invalid(
+                "depth.width",
+                format!(
+                    "depth image is {}x{} but camera_info is {}x{}",
+                    self.width, self.height, k.width, k.height
+                ),
+            ));
+        }
+        if self.depth_m.len() != k.pixel_count() {
+            return Err(ComputeError::invalid(
+                "depth.data",
+                format!("{} depth values for {} pixels", self.depth_m.len(), k.pixel_count()),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A binary edge mask (non-zero = edge pixel), e.g. the output of Canny.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdgeMask {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<u8>,
+}
+
+/// An edge pixel lifted into 3D, with the pixel it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgePoint {
+    pub point: Point3,
+    pub u: u32,
+    pub v: u32,
+}
+
+/// A point cloud. `height > 1` means organised: `points[v * width + u]`
+/// belongs to pixel (u, v) and invalid pixels hold NaN, so the grid survives.
+/// `height == 1` means unorganised.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cloud {
+    pub width: u32,
+    pub height: u32,
+    pub points: Vec<Point3>,
+}
+
+impl Cloud {
+    pub fn unorganized(points: Vec<Point3>) -> Self {
+        Self {
+            width: points.len() as u32,
+            height: 1,
+            points,
+        }
+    }
+
+    pub fn is_organized(&self) -> bool {
+        self.height > 1
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Points with all three coordinates finite.
+    pub fn finite_points(&self) -> Vec<Point3> {
+        self.points.iter().copied().filter(|p| is_finite(p)).collect()
+    }
+
+    pub fn validate(&self, field: &'static str) -> Result<()> {
+        if self.width as usize * self.height as usize != self.points.len() {
+            return Err(ComputeError::invalid(
+                field,
+                format!(
+                    "width {} x height {} != {} points",
+                    self.width,
+                    self.height,
+                    self.points.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+pub fn is_finite(p: &Point3) -> bool {
+    p[0].is_finite() && p[1].is_finite() && p[2].is_finite()
+}
+
+/// A circle in 3D: centre, unit normal of its plane, radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Circle3 {
+    pub center: Point3,
+    pub normal: Point3,
+    pub radius_m: f32,
+}
+
+/// A plane `n . p + d = 0` with unit `n`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    pub normal: [f64; 3],
+    pub d: f64,
+}
+
+impl Plane {
+    pub fn distance(&self, p: &Point3) -> f64 {
+        self.normal[0] * p[0] as f64 + self.normal[1] * p[1] as f64 + self.normal[2] * p[2] as f64 + self.d
+    }
+
+    pub fn as_f32(&self) -> [f32; 4] {
+        [
+            self.normal[0] as f32,
+            self.normal[1] as f32,
+            self.normal[2] as f32,
+            self.d as f32,
+        ]
+    }
+}
+
+/// Reject points with a NaN in one or two coordinates (only all-NaN marks an
+/// invalid pixel) and coordinates too large to be a real measurement.
+pub fn validate_points(points: &[Point3], field: &'static str, allow_invalid: bool) -> Result<()> {
+    for (i, p) in points.iter().enumerate() {
+        let finite = is_finite(p);
+        if !finite {
+            let all_nan = p.iter().all(|c| c.is_nan());
+            if !(allow_invalid && all_nan) {
+                return Err(ComputeError::invalid(
+                    field,
+                    format!("point {i} has a non-finite coordinate {p:?}"),
+                ));
+            }
+        } else if p.iter().any(|c| c.abs() > MAX_COORD_M) {
+            return Err(ComputeError::invalid(
+                field,
+                format!("point {i} {p:?} lies beyond {MAX_COORD_M} m"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// No sensor we serve measures beyond this; larger values are corrupt data.
+pub const MAX_COORD_M: f32 = 1.0e4;

@@ -18,6 +18,10 @@ use crate::voxel;
 /// enough that a chunk of coordinates stays in L1 while all hypotheses sweep it.
 const CHUNK: usize = 2048;
 
+/// Source points per ICP work item: small, so a 10k-point segment still
+/// splits evenly over the workers.
+const ICP_CHUNK: usize = 256;
+
 #[derive(Debug, Default)]
 pub struct CpuBackend {
     _private: (),
@@ -230,8 +234,7 @@ impl Kernels for CpuBackend {
         voxel::validate_leaf(leaf_m)?;
         crate::types::validate_points(points, "points", true)?;
         let inv = 1.0 / leaf_m;
-        let keys: Vec<[i32; 3]> = points.par_iter().map(|p| voxel::voxel_of(p, inv)).collect();
-        voxel::centroids(points, &keys)
+        voxel::centroids_by(points, |i| voxel::voxel_of(&points[i], inv))
     }
 
     fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<Point3>> {
@@ -266,7 +269,7 @@ impl Kernels for CpuBackend {
             let rows = icp::pose_rows_f32(t);
             let c = [centre.x as f32, centre.y as f32, centre.z as f32];
             let sums = source
-                .par_chunks(CHUNK)
+                .par_chunks(ICP_CHUNK)
                 .map(|chunk| {
                     let mut s = IcpSums::default();
                     for p in chunk {

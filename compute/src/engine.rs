@@ -44,7 +44,8 @@ impl std::fmt::Debug for Engine {
 }
 
 impl Engine {
-    /// `Auto` takes a GPU adapter if one works, else the CPU; `Gpu` fails with
+    /// `Auto` takes a hardware GPU adapter if one works, else the CPU; `Gpu`
+    /// takes any adapter, software ones included, and fails with
     /// `GpuUnavailable` when there is none.
     pub fn new(choice: BackendChoice) -> Result<Self> {
         let cpu = Arc::new(CpuBackend::new());
@@ -53,6 +54,15 @@ impl Engine {
             BackendChoice::Cpu => None,
             BackendChoice::Gpu => Some(Arc::new(GpuBackend::new()?)),
             BackendChoice::Auto => match GpuBackend::new() {
+                // A software rasteriser (lavapipe) is a correct GPU backend but
+                // 10-100x slower than the CPU backend: `auto` means "fastest",
+                // so it takes the CPU; `--backend gpu` still runs on it.
+                Ok(g) if g.is_software() => {
+                    let reason = format!("only a software adapter ({}) was found", g.info().adapter_name);
+                    tracing::info!("{reason}; using the CPU backend");
+                    state.no_gpu_reason = Some(reason);
+                    None
+                }
                 Ok(g) => Some(Arc::new(g)),
                 Err(e) => {
                     tracing::info!("no GPU backend ({e}); using the CPU backend");
@@ -61,12 +71,7 @@ impl Engine {
                 }
             },
         };
-        let engine = Self {
-            choice,
-            cpu,
-            gpu,
-            state: Arc::new(Mutex::new(state)),
-        };
+        let engine = Self { choice, cpu, gpu, state: Arc::new(Mutex::new(state)) };
         tracing::info!(backend = %engine.active_info().kind, adapter = %engine.active_info().adapter_name, "compute engine ready");
         Ok(engine)
     }

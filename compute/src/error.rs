@@ -22,10 +22,7 @@ pub enum ComputeError {
 
 impl ComputeError {
     pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> Self {
-        Self::InvalidInput {
-            field,
-            reason: reason.into(),
-        }
+        Self::InvalidInput { field, reason: reason.into() }
     }
 }
 

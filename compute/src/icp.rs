@@ -2,10 +2,12 @@
 //! test. Backends only supply the per-iteration reduction (correspondences
 //! plus normal-equation sums), so CPU and GPU share every decision.
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3 as NPoint3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3 as NPoint3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 
 use crate::error::{ComputeError, Result};
-use crate::types::{is_finite, Cloud, Intrinsics, Point3};
+use crate::types::{Cloud, Intrinsics, Point3, is_finite};
 
 /// Error metric minimised per iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,11 +178,7 @@ impl IcpSums {
     /// From the flat layout `[count, sse, ata(21), atb(6), sum_src(3),
     /// sum_tgt(3), cross(9)]` written by the GPU kernel.
     pub fn from_flat(v: &[f64; ICP_SUMS_LEN]) -> Self {
-        let mut s = IcpSums {
-            count: v[0].round().max(0.0) as u64,
-            sse: v[1],
-            ..Default::default()
-        };
+        let mut s = IcpSums { count: v[0].round().max(0.0) as u64, sse: v[1], ..Default::default() };
         s.ata.copy_from_slice(&v[2..23]);
         s.atb.copy_from_slice(&v[23..29]);
         s.sum_src.copy_from_slice(&v[29..32]);
@@ -196,17 +194,11 @@ pub fn validate(source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -
     target.cloud.validate("target")?;
     crate::types::validate_points(&target.cloud.points, "target", true)?;
     if !(1..=1000).contains(&params.max_iterations) {
-        return Err(ComputeError::invalid(
-            "max_iterations",
-            format!("{} is outside 1..=1000", params.max_iterations),
-        ));
+        return Err(ComputeError::invalid("max_iterations", format!("{} is outside 1..=1000", params.max_iterations)));
     }
     let d = params.max_correspondence_distance_m;
     if !(d.is_finite() && d > 0.0 && d <= 10.0) {
-        return Err(ComputeError::invalid(
-            "max_correspondence_distance_m",
-            format!("{d} must be in (0, 10] m"),
-        ));
+        return Err(ComputeError::invalid("max_correspondence_distance_m", format!("{d} must be in (0, 10] m")));
     }
     for (field, e) in [
         ("translation_epsilon_m", params.translation_epsilon_m),
@@ -224,10 +216,7 @@ pub fn validate(source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -
     if params.method == IcpMethod::PointToPlane {
         match target.normals {
             None => {
-                return Err(ComputeError::invalid(
-                    "target_normals",
-                    "point-to-plane ICP needs target normals",
-                ));
+                return Err(ComputeError::invalid("target_normals", "point-to-plane ICP needs target normals"));
             }
             Some(n) if n.len() != target.cloud.points.len() => {
                 return Err(ComputeError::invalid(
@@ -353,11 +342,7 @@ where
         iterations,
         stop_reason,
         fitness: last.count as f64 / n_source,
-        inlier_rmse_m: if last.count > 0 {
-            (last.sse / last.count as f64).sqrt()
-        } else {
-            f64::INFINITY
-        },
+        inlier_rmse_m: if last.count > 0 { (last.sse / last.count as f64).sqrt() } else { f64::INFINITY },
         correspondences: last.count as u32,
     })
 }

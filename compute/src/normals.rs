@@ -5,7 +5,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::error::{ComputeError, Result};
-use crate::types::{is_finite, Cloud, Point3};
+use crate::types::{Cloud, Point3, is_finite};
 
 /// Window normal estimation on an organised cloud.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,11 +21,7 @@ pub struct NormalParams {
 
 impl Default for NormalParams {
     fn default() -> Self {
-        Self {
-            window_radius_px: 3,
-            max_distance_m: 0.03,
-            min_neighbors: 6,
-        }
+        Self { window_radius_px: 3, max_distance_m: 0.03, min_neighbors: 6 }
     }
 }
 
@@ -199,7 +195,10 @@ pub fn normals_knn(points: &[Point3], k: usize, viewpoint: Point3) -> Result<Vec
             if !is_finite(p) {
                 return NAN3;
             }
-            let nn = tree.nearest_n::<SquaredEuclidean>(p, std::num::NonZeroUsize::new(k).unwrap_or(std::num::NonZeroUsize::MIN));
+            let nn = tree.nearest_n::<SquaredEuclidean>(
+                p,
+                std::num::NonZeroUsize::new(k).unwrap_or(std::num::NonZeroUsize::MIN),
+            );
             let mut mean = Vector3::<f64>::zeros();
             for m in &nn {
                 let q = finite[m.item as usize];

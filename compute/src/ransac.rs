@@ -9,7 +9,7 @@ use rand_pcg::Pcg64;
 
 use crate::backend::Kernels;
 use crate::error::{ComputeError, Result};
-use crate::types::{is_finite, Circle3, Plane, Point3};
+use crate::types::{Circle3, Plane, Point3, is_finite};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RansacParams {
@@ -21,11 +21,7 @@ pub struct RansacParams {
 
 impl Default for RansacParams {
     fn default() -> Self {
-        Self {
-            distance_threshold_m: 0.01,
-            hypotheses: 1000,
-            seed: 0,
-        }
+        Self { distance_threshold_m: 0.01, hypotheses: 1000, seed: 0 }
     }
 }
 
@@ -36,10 +32,7 @@ impl RansacParams {
     pub fn validate(&self) -> Result<()> {
         let t = self.distance_threshold_m;
         if !(t.is_finite() && t > 0.0 && t <= 1.0) {
-            return Err(ComputeError::invalid(
-                "distance_threshold_m",
-                format!("{t} must be in (0, 1] m"),
-            ));
+            return Err(ComputeError::invalid("distance_threshold_m", format!("{t} must be in (0, 1] m")));
         }
         if !(1..=MAX_HYPOTHESES).contains(&self.hypotheses) {
             return Err(ComputeError::invalid(
@@ -140,10 +133,7 @@ pub fn refit_plane(points: &[Point3], idx: &[u32]) -> Option<Plane> {
         n = -n;
         d = -d;
     }
-    Some(Plane {
-        normal: [n.x, n.y, n.z],
-        d,
-    })
+    Some(Plane { normal: [n.x, n.y, n.z], d })
 }
 
 /// One dominant plane. `Ok(None)` when the cloud has fewer than three usable
@@ -163,21 +153,13 @@ pub fn fit_plane(k: &dyn Kernels, points: &[Point3], params: &RansacParams) -> R
         .ok_or_else(|| ComputeError::Gpu("no plane scores returned".into()))?;
     let h = hyps[best];
     let thr = params.distance_threshold_m as f64;
-    let hyp_plane = Plane {
-        normal: [h[0] as f64, h[1] as f64, h[2] as f64],
-        d: h[3] as f64,
-    };
+    let hyp_plane = Plane { normal: [h[0] as f64, h[1] as f64, h[2] as f64], d: h[3] as f64 };
     let hyp_inliers: Vec<u32> = inliers_of(points, |p| hyp_plane.distance(p).abs() <= thr);
     let Some(plane) = refit_plane(points, &hyp_inliers) else {
         return Ok(None);
     };
     let inliers = inliers_of(points, |p| plane.distance(p).abs() <= thr);
-    Ok(Some(PlaneFit {
-        plane,
-        inliers,
-        hypothesis_inliers: best_count,
-        hypotheses_scored: hyps.len() as u32,
-    }))
+    Ok(Some(PlaneFit { plane, inliers, hypothesis_inliers: best_count, hypotheses_scored: hyps.len() as u32 }))
 }
 
 fn inliers_of(points: &[Point3], keep: impl Fn(&Point3) -> bool + Sync) -> Vec<u32> {
@@ -213,10 +195,7 @@ pub fn fit_planes(
             break;
         }
         let subset: Vec<Point3> = remaining.iter().map(|&j| points[j as usize]).collect();
-        let p = RansacParams {
-            seed: params.seed.wrapping_add(i as u64),
-            ..*params
-        };
+        let p = RansacParams { seed: params.seed.wrapping_add(i as u64), ..*params };
         let Some(mut fit) = fit_plane(k, &subset, &p)? else {
             break;
         };
@@ -228,12 +207,7 @@ pub fn fit_planes(
             taken[j as usize] = true;
         }
         fit.inliers = fit.inliers.iter().map(|&j| remaining[j as usize]).collect();
-        remaining = remaining
-            .iter()
-            .zip(&taken)
-            .filter(|(_, t)| !**t)
-            .map(|(&j, _)| j)
-            .collect();
+        remaining = remaining.iter().zip(&taken).filter(|(_, t)| !**t).map(|(&j, _)| j).collect();
         out.push(fit);
     }
     Ok(out)
@@ -384,21 +358,12 @@ pub fn fit_circle(k: &dyn Kernels, points: &[Point3], params: &CircleParams) -> 
     }
     let thr = params.ransac.distance_threshold_m;
     let counts = k.score_circles(points, &hyps, thr)?;
-    let Some((best, &best_count)) = counts
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))
-    else {
+    let Some((best, &best_count)) = counts.iter().enumerate().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0))) else {
         return Ok(None);
     };
     let h = hyps[best];
     let hyp_inliers = inliers_of(points, |p| circle_distance(p, &h) <= thr);
     let circle = refit_circle(points, &hyp_inliers).unwrap_or(h);
     let inliers = inliers_of(points, |p| circle_distance(p, &circle) <= thr);
-    Ok(Some(CircleFit {
-        circle,
-        inliers,
-        hypothesis_inliers: best_count,
-        hypotheses_scored: hyps.len() as u32,
-    }))
+    Ok(Some(CircleFit { circle, inliers, hypothesis_inliers: best_count, hypotheses_scored: hyps.len() as u32 }))
 }

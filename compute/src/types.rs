@@ -21,14 +21,8 @@ pub struct Intrinsics {
 
 impl Intrinsics {
     /// The Kinect v1 / virtual Kinect default (640x480, f = 525 px).
-    pub const KINECT_640X480: Intrinsics = Intrinsics {
-        width: 640,
-        height: 480,
-        fx: 525.0,
-        fy: 525.0,
-        cx: 319.5,
-        cy: 239.5,
-    };
+    pub const KINECT_640X480: Intrinsics =
+        Intrinsics { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5 };
 
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 {
@@ -85,10 +79,7 @@ pub struct DepthImage {
 impl DepthImage {
     /// From raw `16UC1` millimetres (0 = invalid).
     pub fn from_millimetres(width: u32, height: u32, depth_mm: &[u16]) -> Self {
-        let depth_m = depth_mm
-            .iter()
-            .map(|&d| if d == 0 { f32::NAN } else { d as f32 * 1e-3 })
-            .collect();
+        let depth_m = depth_mm.iter().map(|&d| if d == 0 { f32::NAN } else { d as f32 * 1e-3 }).collect();
         Self { width, height, depth_m }
     }
 
@@ -97,10 +88,7 @@ impl DepthImage {
         if self.width != k.width || self.height != k.height {
             return Err(ComputeError::invalid(
                 "depth.width",
-                format!(
-                    "depth image is {}x{} but camera_info is {}x{}",
-                    self.width, self.height, k.width, k.height
-                ),
+                format!("depth image is {}x{} but camera_info is {}x{}", self.width, self.height, k.width, k.height),
             ));
         }
         if self.depth_m.len() != k.pixel_count() {
@@ -141,11 +129,7 @@ pub struct Cloud {
 
 impl Cloud {
     pub fn unorganized(points: Vec<Point3>) -> Self {
-        Self {
-            width: points.len() as u32,
-            height: 1,
-            points,
-        }
+        Self { width: points.len() as u32, height: 1, points }
     }
 
     pub fn is_organized(&self) -> bool {
@@ -162,19 +146,14 @@ impl Cloud {
 
     /// Points with all three coordinates finite.
     pub fn finite_points(&self) -> Vec<Point3> {
-        self.points.iter().copied().filter(|p| is_finite(p)).collect()
+        self.points.iter().copied().filter(is_finite).collect()
     }
 
     pub fn validate(&self, field: &'static str) -> Result<()> {
         if self.width as usize * self.height as usize != self.points.len() {
             return Err(ComputeError::invalid(
                 field,
-                format!(
-                    "width {} x height {} != {} points",
-                    self.width,
-                    self.height,
-                    self.points.len()
-                ),
+                format!("width {} x height {} != {} points", self.width, self.height, self.points.len()),
             ));
         }
         Ok(())
@@ -206,12 +185,7 @@ impl Plane {
     }
 
     pub fn as_f32(&self) -> [f32; 4] {
-        [
-            self.normal[0] as f32,
-            self.normal[1] as f32,
-            self.normal[2] as f32,
-            self.d as f32,
-        ]
+        [self.normal[0] as f32, self.normal[1] as f32, self.normal[2] as f32, self.d as f32]
     }
 }
 
@@ -223,16 +197,10 @@ pub fn validate_points(points: &[Point3], field: &'static str, allow_invalid: bo
         if !finite {
             let all_nan = p.iter().all(|c| c.is_nan());
             if !(allow_invalid && all_nan) {
-                return Err(ComputeError::invalid(
-                    field,
-                    format!("point {i} has a non-finite coordinate {p:?}"),
-                ));
+                return Err(ComputeError::invalid(field, format!("point {i} has a non-finite coordinate {p:?}")));
             }
         } else if p.iter().any(|c| c.abs() > MAX_COORD_M) {
-            return Err(ComputeError::invalid(
-                field,
-                format!("point {i} {p:?} lies beyond {MAX_COORD_M} m"),
-            ));
+            return Err(ComputeError::invalid(field, format!("point {i} {p:?} lies beyond {MAX_COORD_M} m")));
         }
     }
     Ok(())

@@ -3,17 +3,14 @@
 //! and centroids are shared so both backends order and average identically.
 
 use crate::error::{ComputeError, Result};
-use crate::types::{is_finite, Point3};
+use crate::types::{Point3, is_finite};
 
 /// Sentinel voxel coordinate of a non-finite point.
 pub const INVALID_VOXEL: [i32; 3] = [i32::MIN; 3];
 
 pub fn validate_leaf(leaf_m: f32) -> Result<()> {
-    if !(leaf_m.is_finite() && leaf_m >= 1e-4 && leaf_m <= 100.0) {
-        return Err(ComputeError::invalid(
-            "leaf_size_m",
-            format!("{leaf_m} must be in [0.0001, 100] m"),
-        ));
+    if !(leaf_m.is_finite() && (1e-4..=100.0).contains(&leaf_m)) {
+        return Err(ComputeError::invalid("leaf_size_m", format!("{leaf_m} must be in [0.0001, 100] m")));
     }
     Ok(())
 }
@@ -43,11 +40,7 @@ fn floor_i32(x: f32) -> i32 {
 /// voxel coordinates computed elsewhere (the GPU kernel).
 pub fn centroids(points: &[Point3], voxels: &[[i32; 3]]) -> Result<Vec<Point3>> {
     if points.len() != voxels.len() {
-        return Err(ComputeError::Gpu(format!(
-            "{} voxel coordinates for {} points",
-            voxels.len(),
-            points.len()
-        )));
+        return Err(ComputeError::Gpu(format!("{} voxel coordinates for {} points", voxels.len(), points.len())));
     }
     centroids_by(points, |i| voxels[i])
 }
@@ -67,7 +60,9 @@ struct VoxelKey([i32; 3]);
 impl std::hash::Hash for VoxelKey {
     fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
         let [x, y, z] = self.0;
-        state.write_u64((x as u32 as u64) ^ ((y as u32 as u64) << 21) ^ ((z as u32 as u64) << 42) ^ ((z as u32 as u64) >> 22));
+        state.write_u64(
+            (x as u32 as u64) ^ ((y as u32 as u64) << 21) ^ ((z as u32 as u64) << 42) ^ ((z as u32 as u64) >> 22),
+        );
     }
 }
 

@@ -3,9 +3,11 @@
 //! geometry, brute-force references, and PCL's own expected results on its
 //! real test clouds.
 
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 mod common;
 
-use common::{cpu, gpu, xyz, Lcg};
+use common::{Lcg, cpu, gpu, xyz};
 use nalgebra::{Isometry3, Point3 as NP, Translation3, UnitQuaternion, Vector3};
 use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpTarget};
 use surrogate_compute::normals::NormalParams;
@@ -153,9 +155,8 @@ pub fn voxel_grid_bun0_matches_pcl(k: &dyn Kernels) {
 /// Brute-force oracle: a map from voxel to the f64 mean of its points.
 pub fn voxel_grid_matches_brute_force(k: &dyn Kernels) {
     let mut rng = Lcg(7);
-    let mut pts: Vec<Point3> = (0..20_000)
-        .map(|_| [rng.next_f32() * 2.0 - 1.0, rng.next_f32() - 0.5, rng.next_f32() * 3.0 + 0.5])
-        .collect();
+    let mut pts: Vec<Point3> =
+        (0..20_000).map(|_| [rng.next_f32() * 2.0 - 1.0, rng.next_f32() - 0.5, rng.next_f32() * 3.0 + 0.5]).collect();
     pts[5] = [f32::NAN; 3];
     let leaf = 0.05f32;
     let got = k.voxel_downsample(&pts, leaf).expect("voxel");
@@ -181,7 +182,10 @@ pub fn voxel_grid_matches_brute_force(k: &dyn Kernels) {
 pub fn voxel_rejects_bad_leaf_and_partial_nan(k: &dyn Kernels) {
     let pts = vec![[0.0, 0.0, 1.0], [0.1, 0.2, 1.3]];
     for leaf in [0.0, -1.0, f32::NAN, 1e9] {
-        assert!(matches!(k.voxel_downsample(&pts, leaf), Err(ComputeError::InvalidInput { field: "leaf_size_m", .. })), "{leaf}");
+        assert!(
+            matches!(k.voxel_downsample(&pts, leaf), Err(ComputeError::InvalidInput { field: "leaf_size_m", .. })),
+            "{leaf}"
+        );
     }
     let bad = vec![[0.0, f32::NAN, 1.0]];
     assert!(matches!(k.voxel_downsample(&bad, 0.1), Err(ComputeError::InvalidInput { field: "points", .. })));
@@ -222,7 +226,10 @@ pub fn window_normals_of_planes(k: &dyn Kernels) {
 
 pub fn normals_need_organised_cloud(k: &dyn Kernels) {
     let c = Cloud::unorganized(vec![[0.0, 0.0, 1.0]; 10]);
-    assert!(matches!(k.normals_organized(&c, &NormalParams::default()), Err(ComputeError::InvalidInput { field: "cloud", .. })));
+    assert!(matches!(
+        k.normals_organized(&c, &NormalParams::default()),
+        Err(ComputeError::InvalidInput { field: "cloud", .. })
+    ));
 }
 
 /// PCL's registration test: bun0 -> bun4, point-to-point, 0.05 m.
@@ -304,7 +311,10 @@ pub fn icp_rejects_bad_parameters(k: &dyn Kernels) {
         }
     }
     let proj = IcpTarget { association: Association::Projective(K), ..t };
-    assert!(matches!(k.icp(&source, &proj, &IcpParams::default()), Err(ComputeError::InvalidInput { field: "target", .. })));
+    assert!(matches!(
+        k.icp(&source, &proj, &IcpParams::default()),
+        Err(ComputeError::InvalidInput { field: "target", .. })
+    ));
 }
 
 /// PCL's sample-consensus plane test on sac_plane_test.pcd at 0.03 m.
@@ -377,7 +387,8 @@ pub fn ransac_circle_recovers_rim(k: &dyn Kernels) {
     let fit = ransac::fit_circle(k, &pts, &params).expect("ransac").expect("a circle");
     let c = fit.circle;
     let dc = (Vector3::new(c.center[0] as f64, c.center[1] as f64, c.center[2] as f64) - centre).norm();
-    let dn = Vector3::new(c.normal[0] as f64, c.normal[1] as f64, c.normal[2] as f64).dot(&normal).abs().min(1.0).acos();
+    let dn =
+        Vector3::new(c.normal[0] as f64, c.normal[1] as f64, c.normal[2] as f64).dot(&normal).abs().min(1.0).acos();
     assert!(dc < 2e-3, "centre off by {dc} m");
     assert!((c.radius_m as f64 - r).abs() < 2e-3, "radius {}", c.radius_m);
     assert!(dn < 1f64.to_radians(), "axis off by {} deg", dn.to_degrees());
@@ -402,8 +413,14 @@ pub fn circle_scores_match_brute_force(k: &dyn Kernels) {
 
 pub fn scoring_rejects_bad_input(k: &dyn Kernels) {
     let pts = vec![[0.0, 0.0, 1.0]; 8];
-    assert!(matches!(k.score_planes(&pts, &[[0.0, 0.0, 1.0, -1.0]], 0.0), Err(ComputeError::InvalidInput { field: "distance_threshold_m", .. })));
-    assert!(matches!(k.score_planes(&pts, &[[f32::NAN, 0.0, 1.0, -1.0]], 0.01), Err(ComputeError::InvalidInput { field: "hypotheses", .. })));
+    assert!(matches!(
+        k.score_planes(&pts, &[[0.0, 0.0, 1.0, -1.0]], 0.0),
+        Err(ComputeError::InvalidInput { field: "distance_threshold_m", .. })
+    ));
+    assert!(matches!(
+        k.score_planes(&pts, &[[f32::NAN, 0.0, 1.0, -1.0]], 0.01),
+        Err(ComputeError::InvalidInput { field: "hypotheses", .. })
+    ));
     assert!(matches!(
         k.score_planes(&[[1.0, f32::NAN, 0.0]], &[[0.0, 0.0, 1.0, -1.0]], 0.01),
         Err(ComputeError::InvalidInput { field: "points", .. })

@@ -22,7 +22,11 @@ fn scene() -> Cloud {
 /// holes and edges.
 fn scene_depth() -> DepthImage {
     let c = scene();
-    DepthImage { width: 640, height: 480, depth_m: c.points.iter().map(|p| if p[2].is_finite() { p[2] } else { 0.0 }).collect() }
+    DepthImage {
+        width: 640,
+        height: 480,
+        depth_m: c.points.iter().map(|p| if p[2].is_finite() { p[2] } else { 0.0 }).collect(),
+    }
 }
 
 fn same_point(a: &Point3, b: &Point3, tol: f32) -> bool {
@@ -47,7 +51,11 @@ fn unproject_and_edges_agree() {
     let bad = a.points.iter().zip(&b.points).filter(|(x, y)| !same_point(x, y, 1e-6)).count();
     assert_eq!(bad, 0, "unprojected points differ beyond 1e-6 relative");
 
-    let mask = EdgeMask { width: 640, height: 480, data: (0..K.pixel_count()).map(|i| ((i * 7919) % 13 == 0) as u8).collect() };
+    let mask = EdgeMask {
+        width: 640,
+        height: 480,
+        data: (0..K.pixel_count()).map(|i| ((i * 7919) % 13 == 0) as u8).collect(),
+    };
     let (a, b) = (g.project_edges(&mask, &depth, &K).expect("gpu"), c.project_edges(&mask, &depth, &K).expect("cpu"));
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
@@ -64,7 +72,10 @@ fn stride_and_voxel_agree() {
     let (a, b) = (g.stride_downsample(&cloud, 4).expect("gpu"), c.stride_downsample(&cloud, 4).expect("cpu"));
     assert!(a.points.iter().zip(&b.points).all(|(x, y)| same_point(x, y, 0.0)), "stride is a copy: exact");
     for leaf in [0.005, 0.01, 0.02] {
-        let (a, b) = (g.voxel_downsample(&cloud.points, leaf).expect("gpu"), c.voxel_downsample(&cloud.points, leaf).expect("cpu"));
+        let (a, b) = (
+            g.voxel_downsample(&cloud.points, leaf).expect("gpu"),
+            c.voxel_downsample(&cloud.points, leaf).expect("cpu"),
+        );
         assert_eq!(a.len(), b.len(), "leaf {leaf}: voxel indices are computed identically");
         assert!(a.iter().zip(&b).all(|(x, y)| same_point(x, y, 1e-6)), "leaf {leaf}");
     }
@@ -115,7 +126,8 @@ fn icp_agrees() {
     let scene = scene();
     let normals = c.normals_organized(&scene, &NormalParams::default()).expect("normals");
     let src: Vec<Point3> = c.stride_downsample(&scene, 8).expect("stride").finite_points();
-    let moved = nalgebra::Isometry3::new(nalgebra::Vector3::new(0.005, -0.003, 0.004), nalgebra::Vector3::new(0.0, 0.02, 0.01));
+    let moved =
+        nalgebra::Isometry3::new(nalgebra::Vector3::new(0.005, -0.003, 0.004), nalgebra::Vector3::new(0.0, 0.02, 0.01));
     let src: Vec<Point3> = src
         .iter()
         .map(|p| {
@@ -140,9 +152,14 @@ fn ransac_scores_agree() {
         assert!((*x as f64 - *y as f64).abs() <= (*y as f64 * 1e-3).max(2.0), "plane count {x} vs {y}");
     }
     let circles: Vec<Circle3> = (0..200)
-        .map(|i| Circle3 { center: [0.0, -0.05, 0.9 + i as f32 * 1e-3], normal: [0.0, -0.8, -0.6], radius_m: 0.05 + i as f32 * 1e-3 })
+        .map(|i| Circle3 {
+            center: [0.0, -0.05, 0.9 + i as f32 * 1e-3],
+            normal: [0.0, -0.8, -0.6],
+            radius_m: 0.05 + i as f32 * 1e-3,
+        })
         .collect();
-    let (a, b) = (g.score_circles(&pts, &circles, 0.005).expect("gpu"), c.score_circles(&pts, &circles, 0.005).expect("cpu"));
+    let (a, b) =
+        (g.score_circles(&pts, &circles, 0.005).expect("gpu"), c.score_circles(&pts, &circles, 0.005).expect("cpu"));
     for (x, y) in a.iter().zip(&b) {
         assert!((*x as f64 - *y as f64).abs() <= (*y as f64 * 1e-3).max(2.0), "circle count {x} vs {y}");
     }

@@ -9,10 +9,7 @@
 mod lzf_codec;
 pub mod pcd;
 
-pub use pcd::{
-    PcdCloud, PcdData, PcdField, PcdHeader, PcdType, parse_pcd, read_pcd, to_pcd_bytes,
-    write_pcd_xyz,
-};
+pub use pcd::{PcdCloud, PcdData, PcdField, PcdHeader, PcdType, parse_pcd, read_pcd, to_pcd_bytes, write_pcd_xyz};
 
 /// Everything that can go wrong while reading or writing a point-cloud file.
 #[derive(Debug, thiserror::Error)]
@@ -34,15 +31,10 @@ pub enum FormatError {
 
 impl FormatError {
     pub(crate) fn data(reason: impl Into<String>) -> Self {
-        Self::Data {
-            reason: reason.into(),
-        }
+        Self::Data { reason: reason.into() }
     }
 
     pub(crate) fn header(line: usize, reason: impl Into<String>) -> Self {
-        Self::Header {
-            line,
-            reason: reason.into(),
-        }
+        Self::Header { line, reason: reason.into() }
     }
 }

@@ -28,9 +28,7 @@ pub(crate) fn decompress(input: &[u8], expected_len: usize) -> Result<Vec<u8>, &
         let ctrl = usize::from(ctrl);
         if ctrl < MAX_LITERAL {
             let len = ctrl + 1;
-            let run = input
-                .get(i..i + len)
-                .ok_or("literal run runs past the end of the stream")?;
+            let run = input.get(i..i + len).ok_or("literal run runs past the end of the stream")?;
             if out.len() + len > expected_len {
                 return Err("stream decodes to more bytes than declared");
             }
@@ -146,23 +144,9 @@ mod tests {
             noise.push(state as u8);
         }
         let nan_runs: Vec<u8> = (0..20_000)
-            .flat_map(|k: u32| {
-                if k % 700 < 500 {
-                    f32::NAN.to_le_bytes()
-                } else {
-                    (k as f32 * 0.001).to_le_bytes()
-                }
-            })
+            .flat_map(|k: u32| if k % 700 < 500 { f32::NAN.to_le_bytes() } else { (k as f32 * 0.001).to_le_bytes() })
             .collect();
-        vec![
-            Vec::new(),
-            vec![7],
-            vec![1, 2],
-            b"abcabcabcabcabcabcabc".to_vec(),
-            vec![0; 100_000],
-            noise,
-            nan_runs,
-        ]
+        vec![Vec::new(), vec![7], vec![1, 2], b"abcabcabcabcabcabcabc".to_vec(), vec![0; 100_000], noise, nan_runs]
     }
 
     #[test]
@@ -178,10 +162,7 @@ mod tests {
     fn interoperates_with_lzf_crate() {
         for s in samples().into_iter().filter(|s| !s.is_empty()) {
             let ours = compress(&s);
-            assert_eq!(
-                ::lzf::decompress(&ours, s.len()).ok().as_deref(),
-                Some(&s[..])
-            );
+            assert_eq!(::lzf::decompress(&ours, s.len()).ok().as_deref(), Some(&s[..]));
             if let Ok(theirs) = ::lzf::compress(&s) {
                 assert_eq!(decompress(&theirs, s.len()).as_deref(), Ok(&s[..]));
             }

@@ -225,18 +225,10 @@ impl PcdCloud {
     pub fn from_xyz(width: u32, height: u32, points: &[[f32; 3]]) -> Result<Self, FormatError> {
         let n = u64::from(width) * u64::from(height);
         if u64::try_from(points.len()).ok() != Some(n) {
-            return Err(FormatError::data(format!(
-                "{} points given for a {width}x{height} cloud",
-                points.len()
-            )));
+            return Err(FormatError::data(format!("{} points given for a {width}x{height} cloud", points.len())));
         }
         let fields = ["x", "y", "z"]
-            .map(|name| PcdField {
-                name: name.to_owned(),
-                size: 4,
-                kind: PcdType::Float,
-                count: 1,
-            })
+            .map(|name| PcdField { name: name.to_owned(), size: 4, kind: PcdType::Float, count: 1 })
             .to_vec();
         let header = PcdHeader {
             version: "0.7".to_owned(),
@@ -248,15 +240,8 @@ impl PcdCloud {
             data: PcdData::Binary,
         };
         let layout = Layout::new(&header).map_err(|(_, reason)| FormatError::data(reason))?;
-        let data = points
-            .iter()
-            .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
-            .collect();
-        Ok(Self {
-            header,
-            layout,
-            data,
-        })
+        let data = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
+        Ok(Self { header, layout, data })
     }
 
     pub fn width(&self) -> u32 {
@@ -290,8 +275,7 @@ impl PcdCloud {
     /// `x y z` as `f32` triples, one per point, in file order; NaN points
     /// are kept so an organised grid is preserved.
     pub fn xyz(&self) -> Result<Vec<[f32; 3]>, FormatError> {
-        self.triples(["x", "y", "z"])?
-            .ok_or_else(|| FormatError::MissingField(self.first_missing(["x", "y", "z"])))
+        self.triples(["x", "y", "z"])?.ok_or_else(|| FormatError::MissingField(self.first_missing(["x", "y", "z"])))
     }
 
     /// `normal_x normal_y normal_z` when the cloud has them, `None` when it
@@ -308,11 +292,7 @@ impl PcdCloud {
         if slot.scalar.size() != 4 {
             return None;
         }
-        Some(
-            self.elements(slot)
-                .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect(),
-        )
+        Some(self.elements(slot).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
     }
 
     /// Any field as `f64`, one value per point (the first element when
@@ -349,30 +329,19 @@ impl PcdCloud {
     }
 
     fn slot(&self, name: &str) -> Option<&Slot> {
-        self.layout
-            .slots
-            .iter()
-            .find(|s| s.name == name && !s.is_padding())
+        self.layout.slots.iter().find(|s| s.name == name && !s.is_padding())
     }
 
     /// The bytes of `slot`'s first element, point by point.
     fn elements<'a>(&'a self, slot: &'a Slot) -> impl Iterator<Item = &'a [u8]> + 'a {
         let range = slot.offset..slot.offset + slot.scalar.size();
-        self.data
-            .chunks_exact(self.layout.step)
-            .map(move |p| &p[range.clone()])
+        self.data.chunks_exact(self.layout.step).map(move |p| &p[range.clone()])
     }
 
     fn column_f32(&self, slot: &Slot) -> Vec<f32> {
         match slot.scalar {
-            Scalar::F32 => self
-                .elements(slot)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect(),
-            scalar => self
-                .elements(slot)
-                .map(|b| scalar.to_f64(b) as f32)
-                .collect(),
+            Scalar::F32 => self.elements(slot).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+            scalar => self.elements(slot).map(|b| scalar.to_f64(b) as f32).collect(),
         }
     }
 
@@ -382,13 +351,7 @@ impl PcdCloud {
         match (a, b, c) {
             (Some(a), Some(b), Some(c)) => {
                 let (a, b, c) = (self.column_f32(a), self.column_f32(b), self.column_f32(c));
-                Ok(Some(
-                    a.into_iter()
-                        .zip(b)
-                        .zip(c)
-                        .map(|((a, b), c)| [a, b, c])
-                        .collect(),
-                ))
+                Ok(Some(a.into_iter().zip(b).zip(c).map(|((a, b), c)| [a, b, c]).collect()))
             }
             (None, None, None) => Ok(None),
             _ => Err(FormatError::MissingField(self.first_missing(names))),
@@ -396,11 +359,7 @@ impl PcdCloud {
     }
 
     fn first_missing(&self, names: [&str; 3]) -> String {
-        names
-            .into_iter()
-            .find(|n| !self.has_field(n))
-            .unwrap_or_default()
-            .to_owned()
+        names.into_iter().find(|n| !self.has_field(n)).unwrap_or_default().to_owned()
     }
 
     fn header_text(&self, data: PcdData) -> String {
@@ -472,11 +431,7 @@ fn write_ascii_value(line: &mut String, slot: &Slot, b: &[u8]) -> fmt::Result {
         Scalar::F32 if is_colour(&slot.name) => {
             write!(line, "{}", u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         }
-        Scalar::F32 => write_float(
-            line,
-            f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-            true,
-        ),
+        Scalar::F32 => write_float(line, f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])), true),
         Scalar::F64 => write_float(line, slot.scalar.to_f64(b), false),
         Scalar::Padding(_) => line.write_str("0"),
         Scalar::I64 => {
@@ -531,22 +486,13 @@ impl Layout {
                 Scalar::new(f.kind, f.size).ok_or_else(|| {
                     (
                         Some(i),
-                        format!(
-                            "field `{}`: TYPE {} with SIZE {} is not supported",
-                            f.name,
-                            f.kind.letter(),
-                            f.size
-                        ),
+                        format!("field `{}`: TYPE {} with SIZE {} is not supported", f.name, f.kind.letter(), f.size),
                     )
                 })?
             };
-            let count =
-                usize::try_from(f.count).map_err(|_| (Some(i), "COUNT too large".into()))?;
+            let count = usize::try_from(f.count).map_err(|_| (Some(i), "COUNT too large".into()))?;
             if f.size == 0 || count == 0 {
-                return Err((
-                    Some(i),
-                    format!("field `{}` has zero SIZE or COUNT", f.name),
-                ));
+                return Err((Some(i), format!("field `{}` has zero SIZE or COUNT", f.name)));
             }
             let offset = step;
             step = scalar
@@ -554,12 +500,7 @@ impl Layout {
                 .checked_mul(count)
                 .and_then(|b| step.checked_add(b))
                 .ok_or((Some(i), "point size overflows".to_owned()))?;
-            slots.push(Slot {
-                name: f.name.clone(),
-                scalar,
-                count,
-                offset,
-            });
+            slots.push(Slot { name: f.name.clone(), scalar, count, offset });
         }
         if slots.is_empty() {
             return Err((None, "no fields".into()));
@@ -567,17 +508,8 @@ impl Layout {
         let len = usize::try_from(header.points)
             .ok()
             .filter(|n| n.checked_mul(step).is_some())
-            .ok_or((
-                None,
-                format!("{} points do not fit in memory", header.points),
-            ))?;
-        Ok(Self {
-            slots,
-            step,
-            width: header.width,
-            height: header.height,
-            len,
-        })
+            .ok_or((None, format!("{} points do not fit in memory", header.points)))?;
+        Ok(Self { slots, step, width: header.width, height: header.height, len })
     }
 
     fn data_len(&self) -> usize {
@@ -597,17 +529,12 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdCloud, FormatError> {
     let body = bytes.get(data_start..).unwrap_or_default();
     let data = match header.data {
         PcdData::Ascii => parse_ascii(body, &layout)?,
-        PcdData::Binary => body
-            .get(..layout.data_len())
-            .ok_or_else(|| truncated(layout.data_len(), body.len()))?
-            .to_vec(),
+        PcdData::Binary => {
+            body.get(..layout.data_len()).ok_or_else(|| truncated(layout.data_len(), body.len()))?.to_vec()
+        }
         PcdData::BinaryCompressed => parse_compressed(body, &layout)?,
     };
-    Ok(PcdCloud {
-        header,
-        layout,
-        data,
-    })
+    Ok(PcdCloud { header, layout, data })
 }
 
 /// Writes an `x y z` cloud (row-major grid, NaN = invalid) to `path`.
@@ -623,19 +550,12 @@ pub fn write_pcd_xyz(
 }
 
 /// Encodes an `x y z` cloud as the bytes of a PCD file; see [`write_pcd_xyz`].
-pub fn to_pcd_bytes(
-    width: u32,
-    height: u32,
-    points: &[[f32; 3]],
-    data: PcdData,
-) -> Result<Vec<u8>, FormatError> {
+pub fn to_pcd_bytes(width: u32, height: u32, points: &[[f32; 3]], data: PcdData) -> Result<Vec<u8>, FormatError> {
     PcdCloud::from_xyz(width, height, points)?.to_bytes(data)
 }
 
 fn truncated(need: usize, have: usize) -> FormatError {
-    FormatError::data(format!(
-        "truncated: {need} bytes of points expected, {have} present"
-    ))
+    FormatError::data(format!("truncated: {need} bytes of points expected, {have} present"))
 }
 
 /// One header keyword's values and the line they were on.
@@ -648,33 +568,19 @@ struct Entry<'a> {
 /// the first data byte (just after the `DATA` line).
 fn parse_header(bytes: &[u8]) -> Result<(PcdHeader, Layout, usize), FormatError> {
     let mut entries: [Option<Entry<'_>>; 9] = Default::default();
-    const KEYS: [&str; 9] = [
-        "VERSION",
-        "FIELDS",
-        "SIZE",
-        "TYPE",
-        "COUNT",
-        "WIDTH",
-        "HEIGHT",
-        "VIEWPOINT",
-        "POINTS",
-    ];
+    const KEYS: [&str; 9] = ["VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS"];
     let mut pos = 0;
     let mut line = 0;
     let (data, data_line) = loop {
         if pos >= bytes.len() {
             return Err(FormatError::header(line, "header ends without a DATA line"));
         }
-        let end = bytes[pos..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .map_or(bytes.len(), |k| pos + k);
+        let end = bytes[pos..].iter().position(|&b| b == b'\n').map_or(bytes.len(), |k| pos + k);
         let raw = &bytes[pos..end];
         pos = end + 1;
         line += 1;
-        let text = std::str::from_utf8(raw)
-            .map_err(|_| FormatError::header(line, "header line is not valid UTF-8"))?
-            .trim();
+        let text =
+            std::str::from_utf8(raw).map_err(|_| FormatError::header(line, "header line is not valid UTF-8"))?.trim();
         if text.is_empty() || text.starts_with('#') {
             continue;
         }
@@ -689,55 +595,33 @@ fn parse_header(bytes: &[u8]) -> Result<(PcdHeader, Layout, usize), FormatError>
                 _ => {
                     return Err(FormatError::header(
                         line,
-                        format!(
-                            "DATA must be ascii, binary or binary_compressed, not `{}`",
-                            values.join(" ")
-                        ),
+                        format!("DATA must be ascii, binary or binary_compressed, not `{}`", values.join(" ")),
                     ));
                 }
             };
             break (data, line);
         }
         // `COLUMNS` is the pre-0.5 spelling of `FIELDS`.
-        let key = if key.eq_ignore_ascii_case("COLUMNS") {
-            "FIELDS"
-        } else {
-            key
-        };
+        let key = if key.eq_ignore_ascii_case("COLUMNS") { "FIELDS" } else { key };
         let slot = KEYS
             .iter()
             .position(|k| k.eq_ignore_ascii_case(key))
             .ok_or_else(|| FormatError::header(line, format!("unknown keyword `{key}`")))?;
         if entries[slot].is_some() {
-            return Err(FormatError::header(
-                line,
-                format!("{} given twice", KEYS[slot]),
-            ));
+            return Err(FormatError::header(line, format!("{} given twice", KEYS[slot])));
         }
         entries[slot] = Some(Entry { line, values });
     };
     let data_start = pos.min(bytes.len());
-    let [
-        version,
-        fields,
-        size,
-        kind,
-        count,
-        width,
-        height,
-        viewpoint,
-        points,
-    ] = entries;
+    let [version, fields, size, kind, count, width, height, viewpoint, points] = entries;
 
     let fields = fields.ok_or_else(|| FormatError::header(data_line, "no FIELDS line"))?;
     let n = fields.values.len();
     if n == 0 {
         return Err(FormatError::header(fields.line, "FIELDS names no field"));
     }
-    let size = per_field(size, n, "SIZE")?
-        .ok_or_else(|| FormatError::header(data_line, "no SIZE line"))?;
-    let kind = per_field(kind, n, "TYPE")?
-        .ok_or_else(|| FormatError::header(data_line, "no TYPE line"))?;
+    let size = per_field(size, n, "SIZE")?.ok_or_else(|| FormatError::header(data_line, "no SIZE line"))?;
+    let kind = per_field(kind, n, "TYPE")?.ok_or_else(|| FormatError::header(data_line, "no TYPE line"))?;
     let count = per_field(count, n, "COUNT")?;
 
     let mut parsed = Vec::with_capacity(n);
@@ -752,10 +636,7 @@ fn parse_header(bytes: &[u8]) -> Result<(PcdHeader, Layout, usize), FormatError>
             "U" | "u" => PcdType::Unsigned,
             "F" | "f" => PcdType::Float,
             other => {
-                return Err(FormatError::header(
-                    kind.line,
-                    format!("TYPE must be I, U or F, not `{other}`"),
-                ));
+                return Err(FormatError::header(kind.line, format!("TYPE must be I, U or F, not `{other}`")));
             }
         };
         // PCD .5 files may have no COUNT line: one element per field.
@@ -766,22 +647,14 @@ fn parse_header(bytes: &[u8]) -> Result<(PcdHeader, Layout, usize), FormatError>
             },
             None => 1,
         };
-        parsed.push(PcdField {
-            name,
-            size: size_v,
-            kind: kind_v,
-            count: count_v,
-        });
+        parsed.push(PcdField { name, size: size_v, kind: kind_v, count: count_v });
     }
 
     let single = |e: &Option<Entry<'_>>, key: &str| -> Result<Option<u64>, FormatError> {
         match e {
             None => Ok(None),
             Some(e) if e.values.len() == 1 => Ok(Some(number::<u64>(e, 0, key)?)),
-            Some(e) => Err(FormatError::header(
-                e.line,
-                format!("{key} takes one value"),
-            )),
+            Some(e) => Err(FormatError::header(e.line, format!("{key} takes one value"))),
         }
     };
     let width_v = single(&width, "WIDTH")?;
@@ -814,8 +687,7 @@ fn parse_header(bytes: &[u8]) -> Result<(PcdHeader, Layout, usize), FormatError>
     let viewpoint_v = match &viewpoint {
         None => DEFAULT_VIEWPOINT,
         Some(e) => {
-            let bad =
-                || FormatError::header(e.line, "VIEWPOINT takes 7 numbers: tx ty tz qw qx qy qz");
+            let bad = || FormatError::header(e.line, "VIEWPOINT takes 7 numbers: tx ty tz qw qx qy qz");
             if e.values.len() != 7 {
                 return Err(bad());
             }
@@ -847,25 +719,18 @@ fn parse_header(bytes: &[u8]) -> Result<(PcdHeader, Layout, usize), FormatError>
 }
 
 /// Checks that a per-field keyword has one value per field.
-fn per_field<'a>(
-    e: Option<Entry<'a>>,
-    n: usize,
-    key: &str,
-) -> Result<Option<Entry<'a>>, FormatError> {
+fn per_field<'a>(e: Option<Entry<'a>>, n: usize, key: &str) -> Result<Option<Entry<'a>>, FormatError> {
     match e {
-        Some(e) if e.values.len() != n => Err(FormatError::header(
-            e.line,
-            format!("{key} has {} values for {n} fields", e.values.len()),
-        )),
+        Some(e) if e.values.len() != n => {
+            Err(FormatError::header(e.line, format!("{key} has {} values for {n} fields", e.values.len())))
+        }
         e => Ok(e),
     }
 }
 
 fn number<T: std::str::FromStr>(e: &Entry<'_>, i: usize, key: &str) -> Result<T, FormatError> {
     let s = e.values.get(i).copied().unwrap_or_default();
-    s.parse().map_err(|_| {
-        FormatError::header(e.line, format!("{key} value `{s}` is not a valid number"))
-    })
+    s.parse().map_err(|_| FormatError::header(e.line, format!("{key} value `{s}` is not a valid number")))
 }
 
 /// `ascii` data: one point per line, values separated by whitespace.
@@ -887,9 +752,7 @@ fn parse_ascii(body: &[u8], layout: &Layout) -> Result<Vec<u8>, FormatError> {
             continue;
         }
         let wrong_count = |found: usize| {
-            FormatError::data(format!(
-                "point {read}: {found} values on its line, {values_per_point} expected"
-            ))
+            FormatError::data(format!("point {read}: {found} values on its line, {values_per_point} expected"))
         };
         let mut found = 0;
         for slot in &layout.slots {
@@ -897,10 +760,7 @@ fn parse_ascii(body: &[u8], layout: &Layout) -> Result<Vec<u8>, FormatError> {
                 let word = words.next().ok_or_else(|| wrong_count(found))?;
                 found += 1;
                 push_ascii_value(&mut data, slot, word).map_err(|_| {
-                    FormatError::data(format!(
-                        "point {read}: `{word}` is not a valid value for field `{}`",
-                        slot.name
-                    ))
+                    FormatError::data(format!("point {read}: `{word}` is not a valid value for field `{}`", slot.name))
                 })?;
             }
         }
@@ -910,10 +770,7 @@ fn parse_ascii(body: &[u8], layout: &Layout) -> Result<Vec<u8>, FormatError> {
         read += 1;
     }
     if read < layout.len {
-        return Err(FormatError::data(format!(
-            "truncated: {read} of {} points present",
-            layout.len
-        )));
+        return Err(FormatError::data(format!("truncated: {read} of {} points present", layout.len)));
     }
     Ok(data)
 }
@@ -964,13 +821,10 @@ fn parse_compressed(body: &[u8], layout: &Layout) -> Result<Vec<u8>, FormatError
         )));
     }
     let packed = rest.get(..packed_len).ok_or_else(|| {
-        FormatError::data(format!(
-            "binary_compressed: {packed_len} compressed bytes declared, {} present",
-            rest.len()
-        ))
+        FormatError::data(format!("binary_compressed: {packed_len} compressed bytes declared, {} present", rest.len()))
     })?;
-    let planar = lzf_codec::decompress(packed, planar_len)
-        .map_err(|e| FormatError::data(format!("binary_compressed: {e}")))?;
+    let planar =
+        lzf_codec::decompress(packed, planar_len).map_err(|e| FormatError::data(format!("binary_compressed: {e}")))?;
 
     // Regroup field-major into point-major.
     let mut data = vec![0u8; need];
@@ -978,10 +832,7 @@ fn parse_compressed(body: &[u8], layout: &Layout) -> Result<Vec<u8>, FormatError
     for slot in &layout.slots {
         let width = slot.bytes();
         let column = &planar[base..base + width * layout.len];
-        for (point, value) in data
-            .chunks_exact_mut(layout.step)
-            .zip(column.chunks_exact(width))
-        {
+        for (point, value) in data.chunks_exact_mut(layout.step).zip(column.chunks_exact(width)) {
             point[slot.offset..slot.offset + width].copy_from_slice(value);
         }
         base += width * layout.len;
@@ -995,8 +846,9 @@ mod tests {
 
     #[test]
     fn old_header_defaults() {
-        let cloud = parse_pcd(b"VERSION .5\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 nan\n")
-            .expect("parses");
+        let cloud =
+            parse_pcd(b"VERSION .5\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 nan\n")
+                .expect("parses");
         assert_eq!(cloud.header.version, ".5");
         assert_eq!((cloud.width(), cloud.height(), cloud.len()), (2, 1, 2));
         assert_eq!(cloud.header.viewpoint, DEFAULT_VIEWPOINT);

@@ -6,34 +6,18 @@ use surrogate_formats::{FormatError, PcdData, parse_pcd, to_pcd_bytes};
 const XYZ: &str = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n";
 
 fn header(width: u32, height: u32, points: u64, data: &str) -> String {
-    format!(
-        "{XYZ}WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {points}\nDATA {data}\n"
-    )
+    format!("{XYZ}WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {points}\nDATA {data}\n")
 }
 
 fn sample(data: PcdData) -> Vec<u8> {
-    let points: Vec<[f32; 3]> = (0..40)
-        .map(|i| {
-            if i % 7 == 0 {
-                [f32::NAN; 3]
-            } else {
-                [i as f32, 0.5, -1.0]
-            }
-        })
-        .collect();
+    let points: Vec<[f32; 3]> =
+        (0..40).map(|i| if i % 7 == 0 { [f32::NAN; 3] } else { [i as f32, 0.5, -1.0] }).collect();
     to_pcd_bytes(8, 5, &points, data).expect("encodes")
 }
 
 fn header_len(bytes: &[u8]) -> usize {
-    let data = bytes
-        .windows(5)
-        .position(|w| w == b"DATA ")
-        .expect("DATA line");
-    data + bytes[data..]
-        .iter()
-        .position(|&b| b == b'\n')
-        .expect("newline")
-        + 1
+    let data = bytes.windows(5).position(|w| w == b"DATA ").expect("DATA line");
+    data + bytes[data..].iter().position(|&b| b == b'\n').expect("newline") + 1
 }
 
 #[track_caller]
@@ -73,58 +57,19 @@ fn points_must_equal_width_times_height() {
 #[test]
 fn bad_header_values() {
     let cases: &[(&str, usize)] = &[
-        (
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            3,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 3\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            3,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 2\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            3,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F Q\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            4,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 0 1\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            5,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 -4\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            3,
-        ),
-        (
-            "VERSION 0.7\nFIELDS\nSIZE\nTYPE\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            2,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            6,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH one\nPOINTS 1\nDATA ascii\n",
-            5,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nVIEWPOINT 0 0 0 1\nPOINTS 1\nDATA ascii\n",
-            6,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nPOINTS 1\nDATA gzip\n",
-            7,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nPOINTS 1\nBOGUS 3\nDATA ascii\n",
-            7,
-        ),
-        (
-            "VERSION 0.7\nFIELDS x\nTYPE F\nWIDTH 1\nPOINTS 1\nDATA ascii\n",
-            6,
-        ),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 3),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 3\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 3),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 2\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 3),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F Q\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 4),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 0 1\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 5),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 -4\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 3),
+        ("VERSION 0.7\nFIELDS\nSIZE\nTYPE\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 2),
+        ("VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 6),
+        ("VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH one\nPOINTS 1\nDATA ascii\n", 5),
+        ("VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nVIEWPOINT 0 0 0 1\nPOINTS 1\nDATA ascii\n", 6),
+        ("VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nPOINTS 1\nDATA gzip\n", 7),
+        ("VERSION 0.7\nFIELDS x\nSIZE 4\nTYPE F\nWIDTH 1\nPOINTS 1\nBOGUS 3\nDATA ascii\n", 7),
+        ("VERSION 0.7\nFIELDS x\nTYPE F\nWIDTH 1\nPOINTS 1\nDATA ascii\n", 6),
         ("# only a comment\n", 1),
     ];
     for (text, line) in cases {
@@ -219,11 +164,7 @@ fn missing_fields() {
 }
 
 fn valid_files() -> Vec<Vec<u8>> {
-    vec![
-        sample(PcdData::Ascii),
-        sample(PcdData::Binary),
-        sample(PcdData::BinaryCompressed),
-    ]
+    vec![sample(PcdData::Ascii), sample(PcdData::Binary), sample(PcdData::BinaryCompressed)]
 }
 
 proptest! {

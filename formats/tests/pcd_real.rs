@@ -16,18 +16,12 @@ fn load(name: &str) -> PcdCloud {
 
 /// Three values from text, parsed like the file's own digits.
 fn f32s(text: &str) -> [f32; 3] {
-    let v: Vec<f32> = text
-        .split(' ')
-        .map(|t| t.parse().expect("number"))
-        .collect();
+    let v: Vec<f32> = text.split(' ').map(|t| t.parse().expect("number")).collect();
     [v[0], v[1], v[2]]
 }
 
 fn finite(xyz: &[[f32; 3]]) -> Vec<[f32; 3]> {
-    xyz.iter()
-        .copied()
-        .filter(|p| p.iter().all(|v| v.is_finite()))
-        .collect()
+    xyz.iter().copied().filter(|p| p.iter().all(|v| v.is_finite())).collect()
 }
 
 /// Per-axis (min, max) of finite points.
@@ -74,11 +68,7 @@ fn bun0_ascii_with_normals_and_curvature() {
     assert_eq!(curvature.len(), 397);
     assert_eq!(curvature[0], f64::from(f32s("0.0030943851 0 0")[0]));
     assert_eq!(c.rgba(), None);
-    assert_bbox(
-        "bun0",
-        bbox(&xyz),
-        [(-0.094, 0.060), (0.037, 0.184), (-0.055, 0.058)],
-    );
+    assert_bbox("bun0", bbox(&xyz), [(-0.094, 0.060), (0.037, 0.184), (-0.055, 0.058)]);
 }
 
 #[test]
@@ -91,11 +81,7 @@ fn bun4_old_version_without_viewpoint() {
     let xyz = c.xyz().expect("xyz");
     assert_all_finite("bun4", &xyz);
     assert_eq!(xyz[0], f32s("0.053026 0.11349 0.077131"));
-    assert_bbox(
-        "bun4",
-        bbox(&xyz),
-        [(-0.062, 0.082), (0.037, 0.185), (-0.043, 0.093)],
-    );
+    assert_bbox("bun4", bbox(&xyz), [(-0.062, 0.082), (0.037, 0.185), (-0.043, 0.093)]);
 }
 
 #[test]
@@ -105,11 +91,7 @@ fn sac_plane_test() {
     assert!(c.has_field("normal_x") && c.has_field("curvature"));
     let xyz = c.xyz().expect("xyz");
     assert_all_finite("sac_plane_test", &xyz);
-    assert_bbox(
-        "sac_plane_test",
-        bbox(&xyz),
-        [(0.667, 1.452), (-0.579, 0.447), (-0.343, 0.303)],
-    );
+    assert_bbox("sac_plane_test", bbox(&xyz), [(0.667, 1.452), (-0.579, 0.447), (-0.343, 0.303)]);
 }
 
 #[test]
@@ -119,11 +101,7 @@ fn milk_binary_compressed_all_finite() {
     assert_eq!((c.len(), c.width(), c.height()), (13704, 13704, 1));
     let xyz = c.xyz().expect("xyz");
     assert_all_finite("milk", &xyz);
-    assert_bbox(
-        "milk",
-        bbox(&xyz),
-        [(-0.140, 0.014), (-0.264, -0.012), (0.714, 0.891)],
-    );
+    assert_bbox("milk", bbox(&xyz), [(-0.140, 0.014), (-0.264, -0.012), (0.714, 0.891)]);
 }
 
 fn check_scene(name: &str, finite_points: usize, want_bbox: [(f32, f32); 3]) -> PcdCloud {
@@ -131,12 +109,7 @@ fn check_scene(name: &str, finite_points: usize, want_bbox: [(f32, f32); 3]) -> 
     assert_eq!(c.header.data, PcdData::BinaryCompressed);
     assert_eq!((c.width(), c.height(), c.len()), (640, 480, 307_200));
     assert!(c.is_organized());
-    let rgba_field = c
-        .header
-        .fields
-        .iter()
-        .find(|f| f.name == "rgba")
-        .expect("rgba field");
+    let rgba_field = c.header.fields.iter().find(|f| f.name == "rgba").expect("rgba field");
     assert_eq!((rgba_field.kind, rgba_field.size), (PcdType::Unsigned, 4));
     let xyz = c.xyz().expect("xyz");
     assert_eq!(xyz.len(), 307_200, "{name}: grid kept, NaN points included");
@@ -150,52 +123,32 @@ fn check_scene(name: &str, finite_points: usize, want_bbox: [(f32, f32); 3]) -> 
 
 #[test]
 fn table_scene_mug_organised_640x480() {
-    let c = check_scene(
-        "table_scene_mug_stereo_textured.pcd",
-        209_280,
-        [(-0.456, 0.715), (-0.511, 0.179), (0.690, 2.593)],
-    );
+    let c =
+        check_scene("table_scene_mug_stereo_textured.pcd", 209_280, [(-0.456, 0.715), (-0.511, 0.179), (0.690, 2.593)]);
     // README: quaternion w=0, x=1 (180 degrees about x).
     assert_eq!(c.header.viewpoint, [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
 }
 
 #[test]
 fn milk_cartoon_organised_640x480() {
-    check_scene(
-        "milk_cartoon_all_small_clorox.pcd",
-        241_407,
-        [(-1.061, 1.152), (-0.869, 0.220), (0.501, 2.063)],
-    );
+    check_scene("milk_cartoon_all_small_clorox.pcd", 241_407, [(-1.061, 1.152), (-0.869, 0.220), (0.501, 2.063)]);
 }
 
 /// README: `milk.pcd` is an exact subset of the scene (500 of 500 sampled
 /// points match). Checks both binary_compressed decodes agree bit for bit.
 #[test]
 fn milk_is_subset_of_scene() {
-    let scene: std::collections::HashSet<[u32; 3]> = load("milk_cartoon_all_small_clorox.pcd")
-        .xyz()
-        .expect("xyz")
-        .iter()
-        .map(|p| p.map(f32::to_bits))
-        .collect();
+    let scene: std::collections::HashSet<[u32; 3]> =
+        load("milk_cartoon_all_small_clorox.pcd").xyz().expect("xyz").iter().map(|p| p.map(f32::to_bits)).collect();
     let milk = load("milk.pcd").xyz().expect("xyz");
-    let matched = milk
-        .iter()
-        .step_by(27)
-        .filter(|p| scene.contains(&p.map(f32::to_bits)))
-        .count();
+    let matched = milk.iter().step_by(27).filter(|p| scene.contains(&p.map(f32::to_bits))).count();
     assert_eq!(matched, milk.iter().step_by(27).count());
 }
 
 /// Every real file survives a write/read in each encoding unchanged.
 #[test]
 fn real_clouds_round_trip_in_every_encoding() {
-    for name in [
-        "bun0.pcd",
-        "bun4.pcd",
-        "milk.pcd",
-        "table_scene_mug_stereo_textured.pcd",
-    ] {
+    for name in ["bun0.pcd", "bun4.pcd", "milk.pcd", "table_scene_mug_stereo_textured.pcd"] {
         let c = load(name);
         let xyz = c.xyz().expect("xyz");
         for data in [PcdData::Ascii, PcdData::Binary, PcdData::BinaryCompressed] {
@@ -207,9 +160,7 @@ fn real_clouds_round_trip_in_every_encoding() {
             assert_eq!(back.header.viewpoint, c.header.viewpoint);
             let back_xyz = back.xyz().expect("xyz");
             let bits = |v: &[[f32; 3]]| -> Vec<[u32; 3]> {
-                v.iter()
-                    .map(|p| p.map(|x| if x.is_nan() { u32::MAX } else { x.to_bits() }))
-                    .collect()
+                v.iter().map(|p| p.map(|x| if x.is_nan() { u32::MAX } else { x.to_bits() })).collect()
             };
             assert_eq!(bits(&back_xyz), bits(&xyz), "{name} {data:?}");
             assert_eq!(back.rgba(), c.rgba(), "{name} {data:?}");

@@ -79,12 +79,7 @@ fn large_nan_heavy_cloud_compresses() {
         .collect();
     let binary = to_pcd_bytes(w, h, &points, PcdData::Binary).expect("encodes");
     let packed = to_pcd_bytes(w, h, &points, PcdData::BinaryCompressed).expect("encodes");
-    assert!(
-        packed.len() < binary.len() / 2,
-        "{} vs {}",
-        packed.len(),
-        binary.len()
-    );
+    assert!(packed.len() < binary.len() / 2, "{} vs {}", packed.len(), binary.len());
     let back = parse_pcd(&packed).expect("parses").xyz().expect("xyz");
     assert!(same(&back, &points));
 }
@@ -121,13 +116,7 @@ fn writer_rejects_wrong_point_count() {
 
 #[test]
 fn ascii_header_is_pcl_style() {
-    let bytes = to_pcd_bytes(
-        2,
-        1,
-        &[[1.5, f32::NAN, -2.0], [0.0, 1e-30, 3.0]],
-        PcdData::Ascii,
-    )
-    .expect("encodes");
+    let bytes = to_pcd_bytes(2, 1, &[[1.5, f32::NAN, -2.0], [0.0, 1e-30, 3.0]], PcdData::Ascii).expect("encodes");
     let text = String::from_utf8(bytes).expect("ascii");
     assert_eq!(
         text,
@@ -163,8 +152,7 @@ fn mixed_types_round_trip() {
             assert_eq!(a, b, "{f} {data:?}");
         }
         // 64-bit integers are exact through the text encoding too.
-        let ascii =
-            String::from_utf8(back.to_bytes(PcdData::Ascii).expect("encodes")).expect("ascii");
+        let ascii = String::from_utf8(back.to_bytes(PcdData::Ascii).expect("encodes")).expect("ascii");
         assert!(ascii.contains("-9223372036854775808 255 65535 4294967295 18446744073709551615"));
     }
 }

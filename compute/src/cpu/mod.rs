@@ -3,16 +3,22 @@
 //! operation order where results are compared bit for bit (pixel lookups,
 //! voxel indices), so the GPU and CPU agree within the stated tolerances.
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::SquaredEuclidean;
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use rayon::prelude::*;
 
 use crate::backend::{BackendInfo, BackendKind, Kernels};
 use crate::error::{ComputeError, Result};
 use crate::icp::{self, Association, IcpParams, IcpResult, IcpSums, IcpTarget};
-use crate::normals::{self, NormalParams, NAN3};
+use crate::normals::{self, NAN3, NormalParams};
 use crate::ransac;
-use crate::types::{is_finite, Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Point3};
+use crate::types::{Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Point3, is_finite};
 use crate::voxel;
+
+/// The k-d tree for nearest-neighbour ICP. Small leaves: a query then scans
+/// fewer points; leaf scans were most of the ICP time with kiddo's default 32.
+type NnTree = ImmutableKdTree<f32, u32, 3, BUCKET>;
+const BUCKET: usize = 16;
 
 /// Points per parallel work item: big enough to amortise scheduling, small
 /// enough that a chunk of coordinates stays in L1 while all hypotheses sweep it.
@@ -55,14 +61,7 @@ pub struct KF32 {
 
 impl From<&Intrinsics> for KF32 {
     fn from(k: &Intrinsics) -> Self {
-        Self {
-            width: k.width,
-            height: k.height,
-            fx: k.fx as f32,
-            fy: k.fy as f32,
-            cx: k.cx as f32,
-            cy: k.cy as f32,
-        }
+        Self { width: k.width, height: k.height, fx: k.fx as f32, fy: k.fy as f32, cx: k.cx as f32, cy: k.cy as f32 }
     }
 }
 
@@ -95,16 +94,10 @@ pub fn transform(r: &[[f32; 4]; 3], p: &Point3) -> Point3 {
 pub fn validate_scoring(points: &[Point3], n_models: usize, models_finite: bool, threshold_m: f32) -> Result<()> {
     crate::types::validate_points(points, "points", true)?;
     if !(threshold_m.is_finite() && threshold_m > 0.0) {
-        return Err(ComputeError::invalid(
-            "distance_threshold_m",
-            format!("{threshold_m} must be finite and > 0"),
-        ));
+        return Err(ComputeError::invalid("distance_threshold_m", format!("{threshold_m} must be finite and > 0")));
     }
     if n_models > ransac::MAX_HYPOTHESES as usize {
-        return Err(ComputeError::invalid(
-            "hypotheses",
-            format!("{n_models} exceeds {}", ransac::MAX_HYPOTHESES),
-        ));
+        return Err(ComputeError::invalid("hypotheses", format!("{n_models} exceeds {}", ransac::MAX_HYPOTHESES)));
     }
     if !models_finite {
         return Err(ComputeError::invalid("hypotheses", "a model has a non-finite value"));
@@ -180,11 +173,7 @@ impl Kernels for CpuBackend {
             .enumerate()
             .map(|(i, &z)| unproject_pixel((i % w) as u32, (i / w) as u32, z, &kf))
             .collect();
-        Ok(Cloud {
-            width: k.width,
-            height: k.height,
-            points,
-        })
+        Ok(Cloud { width: k.width, height: k.height, points })
     }
 
     fn project_edges(&self, edges: &EdgeMask, depth: &DepthImage, k: &Intrinsics) -> Result<Vec<EdgePoint>> {
@@ -223,11 +212,7 @@ impl Kernels for CpuBackend {
         } else {
             cloud.points.iter().step_by(f).copied().collect()
         };
-        Ok(Cloud {
-            width: ow,
-            height: oh,
-            points,
-        })
+        Ok(Cloud { width: ow, height: oh, points })
     }
 
     fn voxel_downsample(&self, points: &[Point3], leaf_m: f32) -> Result<Vec<Point3>> {
@@ -257,7 +242,7 @@ impl Kernels for CpuBackend {
             Association::NearestNeighbor => {
                 let idx: Vec<u32> = (0..tpts.len() as u32).filter(|&i| is_finite(&tpts[i as usize])).collect();
                 let pts: Vec<Point3> = idx.iter().map(|&i| tpts[i as usize]).collect();
-                Some((ImmutableKdTree::<f32, 3>::new_from_slice(&pts), idx))
+                Some((NnTree::new_from_slice(&pts), idx))
             }
             Association::Projective(_) => None,
         };
@@ -340,9 +325,8 @@ impl Kernels for CpuBackend {
     }
 
     fn score_circles(&self, points: &[Point3], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
-        let finite = circles
-            .iter()
-            .all(|c| c.center.iter().chain(&c.normal).all(|v| v.is_finite()) && c.radius_m.is_finite());
+        let finite =
+            circles.iter().all(|c| c.center.iter().chain(&c.normal).all(|v| v.is_finite()) && c.radius_m.is_finite());
         validate_scoring(points, circles.len(), finite, threshold_m)?;
         let soa = Soa::new(points);
         Ok(soa.count_per_model(circles.len(), |chunk, counts| {
@@ -398,11 +382,7 @@ impl Soa {
                 || vec![0u32; n_models],
                 |mut counts, ci| {
                     let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.x.len());
-                    let chunk = SoaChunk {
-                        x: &self.x[r.clone()],
-                        y: &self.y[r.clone()],
-                        z: &self.z[r],
-                    };
+                    let chunk = SoaChunk { x: &self.x[r.clone()], y: &self.y[r.clone()], z: &self.z[r] };
                     f(&chunk, &mut counts);
                     counts
                 },

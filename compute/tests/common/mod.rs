@@ -12,9 +12,7 @@ pub fn data(name: &str) -> String {
 }
 
 pub fn xyz(name: &str) -> Vec<Point3> {
-    surrogate_formats::read_pcd(data(name))
-        .and_then(|c| c.xyz())
-        .unwrap_or_else(|e| panic!("reading {name}: {e}"))
+    surrogate_formats::read_pcd(data(name)).and_then(|c| c.xyz()).unwrap_or_else(|e| panic!("reading {name}: {e}"))
 }
 
 pub fn cpu() -> &'static dyn Kernels {

@@ -1,0 +1,89 @@
+// Inlier counts of many plane hypotheses over all points in one pass.
+// 2D dispatch: x walks point chunks (PPT points per invocation), y walks
+// blocks of HB hypotheses held in workgroup memory. Each workgroup counts in
+// workgroup atomics, then adds its counts to the per-hypothesis totals once.
+// CPU twin: CpuBackend::score_planes (|a x + b y + c z + d| <= threshold,
+// non-finite points never count).
+
+struct Params {
+    n_points: u32,
+    n_hyps: u32,
+    threshold: f32,
+    _pad0: u32,
+}
+
+// Hypotheses per workgroup.
+const HB: u32 = 64u;
+// Points per invocation.
+const PPT: u32 = 4u;
+
+override WG: u32 = 256u;
+
+@group(0) @binding(0) var<uniform> params: Params;
+// Packed xyz as f32 bits.
+@group(0) @binding(1) var<storage, read> points: array<u32>;
+// [a, b, c, d] per hypothesis.
+@group(0) @binding(2) var<storage, read> planes: array<vec4<f32>>;
+// Zeroed by the host before the first chunk; chunks accumulate.
+@group(0) @binding(3) var<storage, read_write> counts: array<atomic<u32>>;
+
+var<workgroup> hyp: array<vec4<f32>, HB>;
+var<workgroup> local_counts: array<atomic<u32>, HB>;
+
+fn finite_bits(b: u32) -> bool {
+    return (b & 0x7f800000u) != 0x7f800000u;
+}
+
+// xyz, w = 1 when all three coordinates are finite.
+fn load(i: u32) -> vec4<f32> {
+    if i >= params.n_points {
+        return vec4<f32>(0.0);
+    }
+    let bx = points[i * 3u];
+    let by = points[i * 3u + 1u];
+    let bz = points[i * 3u + 2u];
+    if finite_bits(bx) && finite_bits(by) && finite_bits(bz) {
+        return vec4<f32>(bitcast<f32>(bx), bitcast<f32>(by), bitcast<f32>(bz), 1.0);
+    }
+    return vec4<f32>(0.0);
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let h0 = wid.y * HB;
+    let hn = min(HB, params.n_hyps - h0);
+    for (var k = lid; k < HB; k += WG) {
+        if k < hn {
+            hyp[k] = planes[h0 + k];
+        }
+        atomicStore(&local_counts[k], 0u);
+    }
+    workgroupBarrier();
+    let base = wid.x * WG * PPT + lid;
+    var p: array<vec4<f32>, PPT>;
+    for (var k = 0u; k < PPT; k++) {
+        p[k] = load(base + k * WG);
+    }
+    let thr = params.threshold;
+    for (var h = 0u; h < hn; h++) {
+        let pl = hyp[h];
+        var c = 0u;
+        for (var k = 0u; k < PPT; k++) {
+            let q = p[k];
+            let dist = pl.x * q.x + pl.y * q.y + pl.z * q.z + pl.w;
+            if q.w != 0.0 && abs(dist) <= thr {
+                c += 1u;
+            }
+        }
+        if c != 0u {
+            atomicAdd(&local_counts[h], c);
+        }
+    }
+    workgroupBarrier();
+    for (var k = lid; k < hn; k += WG) {
+        let c = atomicLoad(&local_counts[k]);
+        if c != 0u {
+            atomicAdd(&counts[h0 + k], c);
+        }
+    }
+}

@@ -1,0 +1,24 @@
+//! Surrogate's gRPC API, package `surrogate.v1`: the code generated from
+//! `proto/surrogate/v1/*.proto`, the encoded descriptor set for reflection,
+//! and [`convert`], which validates wire messages at the edge and turns them
+//! into the compute engine's types (and back).
+
+pub mod convert;
+
+/// Generated code, laid out like the proto packages.
+pub mod surrogate {
+    pub mod v1 {
+        #![allow(missing_debug_implementations, reason = "generated code")]
+        #![allow(clippy::all, reason = "generated code")]
+        tonic::include_proto!("surrogate.v1");
+    }
+}
+
+pub use surrogate::v1;
+
+/// The encoded `FileDescriptorSet` of every surrogate.v1 file and its
+/// imports, for `tonic-reflection`.
+pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/surrogate_descriptor.bin"));
+
+/// Full name of the perception service, as health checks and reflection use it.
+pub const PERCEPTION_SERVICE_NAME: &str = "surrogate.v1.PerceptionService";

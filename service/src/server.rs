@@ -1,0 +1,169 @@
+//! Server composition: the perception service with raised message limits,
+//! standard health (`grpc.health.v1`) and reflection (v1 and v1alpha, so
+//! grpcurl works without the proto files), a server-side deadline, HTTP/2
+//! keepalive, and gRPC-web over HTTP/1.1 for browser clients (unary calls;
+//! no CORS layer yet: a cross-origin GUI needs its allowed origins decided).
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use surrogate_compute::{BackendChoice, Engine};
+use surrogate_proto::v1::perception_service_server::PerceptionServiceServer;
+use tonic::transport::Server;
+use tonic::transport::server::TcpIncoming;
+use tonic_health::ServingStatus;
+
+use crate::perception::{PerceptionApi, ServiceLimits};
+
+/// 64 MiB. Set on purpose: tonic's default decode cap is 4 MiB, and one
+/// 640x480 organised cloud is 3.7 MB as xyz float32 and 4.9 MB at 16 bytes
+/// per point, so a register request with source and target needs more. Also
+/// caps encoding (tonic's default is unlimited), so a response is bounded too.
+pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+
+/// Server-side deadline of every call; a shorter client deadline
+/// (`grpc-timeout`) wins. tonic answers an expired deadline with CANCELLED.
+pub const DEFAULT_REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// HTTP/2 ping interval: finds dead TCP peers within seconds even when idle.
+pub const DEFAULT_KEEPALIVE_INTERVAL: Duration = Duration::from_secs(10);
+
+/// How long a ping may go unanswered before the connection is closed
+/// (gRPC's default KEEPALIVE_TIMEOUT).
+pub const DEFAULT_KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// How the server runs.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// Address to listen on (used by [`run`]; [`serve_with_listener`] takes a
+    /// bound listener).
+    pub addr: SocketAddr,
+    /// Compute backend to ask the engine for.
+    pub backend: BackendChoice,
+    /// Decode and encode cap of the perception service, in bytes.
+    pub max_message_bytes: usize,
+    /// Server-side deadline of every call.
+    pub request_timeout: Duration,
+    pub http2_keepalive_interval: Duration,
+    pub http2_keepalive_timeout: Duration,
+    /// Kernel jobs allowed to run at once (each one already uses every core).
+    pub max_concurrent_kernels: usize,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 50051)),
+            backend: BackendChoice::Auto,
+            max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+            request_timeout: DEFAULT_REQUEST_TIMEOUT,
+            http2_keepalive_interval: DEFAULT_KEEPALIVE_INTERVAL,
+            http2_keepalive_timeout: DEFAULT_KEEPALIVE_TIMEOUT,
+            max_concurrent_kernels: 2,
+        }
+    }
+}
+
+/// Serve on an already bound listener until `shutdown` resolves. The engine
+/// is passed in so callers (tests, `run`) decide how it is created; on GPU
+/// device loss the engine falls back to the CPU by itself, so health stays
+/// SERVING and GetInfo reports the loss.
+pub async fn serve_with_listener(
+    listener: tokio::net::TcpListener,
+    engine: Engine,
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let limits = ServiceLimits { max_message_bytes: config.max_message_bytes, request_timeout: config.request_timeout };
+    let api = PerceptionApi::new(engine, limits, config.max_concurrent_kernels);
+    let perception = PerceptionServiceServer::new(api)
+        .max_decoding_message_size(config.max_message_bytes)
+        .max_encoding_message_size(config.max_message_bytes);
+
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<PerceptionServiceServer<PerceptionApi>>().await;
+    health_reporter.set_service_status("", ServingStatus::Serving).await;
+
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(surrogate_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection().build_v1().context("building reflection v1")?;
+    let reflection_v1alpha = reflection().build_v1alpha().context("building reflection v1alpha")?;
+
+    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    Server::builder()
+        .accept_http1(true)
+        .layer(tonic_web::GrpcWebLayer::new())
+        .timeout(config.request_timeout)
+        .http2_keepalive_interval(Some(config.http2_keepalive_interval))
+        .http2_keepalive_timeout(Some(config.http2_keepalive_timeout))
+        .add_service(health)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
+        .add_service(perception)
+        .serve_with_incoming_shutdown(incoming, shutdown)
+        .await
+        .context("gRPC server failed")?;
+    Ok(())
+}
+
+/// Create the engine, bind `config.addr`, log what serves, and serve until
+/// Ctrl-C or SIGTERM. Fails (so the binary exits non-zero) when the requested
+/// backend is unavailable, e.g. `--backend gpu` without a GPU.
+pub async fn run(config: ServerConfig) -> anyhow::Result<()> {
+    let choice = config.backend;
+    // Adapter discovery blocks: keep it off the async workers.
+    let engine = tokio::task::spawn_blocking(move || Engine::new(choice))
+        .await
+        .context("engine start-up task failed")?
+        .with_context(|| format!("cannot start the compute engine with backend {choice:?}"))?;
+    let listener = tokio::net::TcpListener::bind(config.addr)
+        .await
+        .with_context(|| format!("cannot listen on {}", config.addr))?;
+    let addr = listener.local_addr().context("reading the bound address")?;
+    let status = engine.status();
+    tracing::info!(%addr, backend = %status.active.kind, adapter = %status.active.adapter_name, "serving");
+    println!(
+        "surrogate: serving {} on {addr}; backend {} ({}, {}, device type {}){}",
+        surrogate_proto::PERCEPTION_SERVICE_NAME,
+        status.active.kind,
+        status.active.adapter_name,
+        status.active.driver,
+        status.active.device_type,
+        status.no_gpu_reason.map(|r| format!("; no GPU: {r}")).unwrap_or_default(),
+    );
+    serve_with_listener(listener, engine, config, shutdown_signal()).await
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::warn!("cannot listen for Ctrl-C: {e}");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::warn!("cannot listen for SIGTERM: {e}");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
+    }
+    tracing::info!("shutting down");
+}

@@ -28,6 +28,22 @@ impl Default for RansacParams {
 /// Upper bound on hypotheses per call: keeps one request's work bounded.
 pub const MAX_HYPOTHESES: u32 = 100_000;
 
+/// Upper bound on point-hypothesis tests per call (about 10 s on the CPU
+/// backend of a 2-core machine): a kernel cannot be cancelled once started,
+/// so absurd requests are refused up front.
+pub const MAX_SCORING_WORK: u64 = 20_000_000_000;
+
+fn validate_work(hypotheses: u32, points: usize) -> Result<()> {
+    let work = hypotheses as u64 * points as u64;
+    if work > MAX_SCORING_WORK {
+        return Err(ComputeError::invalid(
+            "hypotheses",
+            format!("{hypotheses} hypotheses x {points} points exceeds {MAX_SCORING_WORK} point tests"),
+        ));
+    }
+    Ok(())
+}
+
 impl RansacParams {
     pub fn validate(&self) -> Result<()> {
         let t = self.distance_threshold_m;
@@ -141,6 +157,7 @@ pub fn refit_plane(points: &[Point3], idx: &[u32]) -> Option<Plane> {
 pub fn fit_plane(k: &dyn Kernels, points: &[Point3], params: &RansacParams) -> Result<Option<PlaneFit>> {
     params.validate()?;
     crate::types::validate_points(points, "points", true)?;
+    validate_work(params.hypotheses, points.len())?;
     let hyps = plane_hypotheses(points, params);
     if hyps.is_empty() {
         return Ok(None);
@@ -352,6 +369,7 @@ pub fn fit_circle(k: &dyn Kernels, points: &[Point3], params: &CircleParams) -> 
         ));
     }
     crate::types::validate_points(points, "points", true)?;
+    validate_work(params.ransac.hypotheses, points.len())?;
     let hyps = circle_hypotheses(points, params);
     if hyps.is_empty() {
         return Ok(None);

@@ -50,21 +50,6 @@ impl Intrinsics {
     pub fn pixel_count(&self) -> usize {
         self.width as usize * self.height as usize
     }
-
-    /// Project a point in the optical frame to the nearest pixel, if it lies
-    /// in front of the camera and inside the image.
-    pub fn project(&self, p: Point3) -> Option<(u32, u32)> {
-        let z = p[2] as f64;
-        if !(z > 0.0) {
-            return None;
-        }
-        let u = (self.fx * p[0] as f64 / z + self.cx).round();
-        let v = (self.fy * p[1] as f64 / z + self.cy).round();
-        if u < 0.0 || v < 0.0 || u >= self.width as f64 || v >= self.height as f64 {
-            return None;
-        }
-        Some((u as u32, v as u32))
-    }
 }
 
 /// A depth image in metres along the optical axis (REP 118 `32FC1`).

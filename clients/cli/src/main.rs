@@ -19,8 +19,8 @@ use surrogate_proto::convert;
 use surrogate_proto::v1::downsample_request::Method;
 use surrogate_proto::v1::perception_service_client::PerceptionServiceClient;
 use surrogate_proto::v1::{
-    DownsampleRequest, FitPlanesRequest, GetInfoRequest, GetInfoResponse, IcpAssociation, IcpMethod, PointCloud2,
-    RegisterCloudsRequest, RegisterCloudsResponse, VoxelGrid,
+    DetectedPlane, DownsampleRequest, FitPlanesRequest, GetInfoRequest, GetInfoResponse, IcpAssociation, IcpMethod,
+    PointCloud2, RegisterCloudsRequest, RegisterCloudsResponse, VoxelGrid,
 };
 use tonic::transport::{Channel, Endpoint};
 use tonic_health::pb::HealthCheckRequest;
@@ -340,6 +340,26 @@ async fn check_icp_bunny(
     }
 }
 
+/// The best plane of one cloud: 1000 hypotheses, seed 1.
+async fn dominant_plane(
+    c: &mut PerceptionServiceClient<Channel>,
+    clouds: &Clouds,
+    cloud: &str,
+    distance_threshold_m: f32,
+    deadline: Duration,
+) -> anyhow::Result<DetectedPlane> {
+    let req = FitPlanesRequest {
+        cloud: Some(clouds.msg(cloud)?),
+        distance_threshold_m,
+        hypotheses: 1000,
+        seed: 1,
+        max_planes: 1,
+        min_inliers: 0,
+    };
+    let r = c.fit_planes(with_deadline(req, deadline)).await?.into_inner();
+    r.planes.into_iter().next().context("no plane found")
+}
+
 async fn check_sac_plane(
     c: &mut PerceptionServiceClient<Channel>,
     clouds: &Clouds,
@@ -350,19 +370,7 @@ async fn check_sac_plane(
     let want = [-0.8964, -0.5868, -1.208];
     let expected = format!(">2000 inliers, n/d within 0.1 of {want:?}");
     let t = Instant::now();
-    let r = async {
-        let req = FitPlanesRequest {
-            cloud: Some(clouds.msg("sac_plane_test.pcd")?),
-            distance_threshold_m: 0.03,
-            hypotheses: 1000,
-            seed: 1,
-            max_planes: 1,
-            min_inliers: 0,
-        };
-        let r = c.fit_planes(with_deadline(req, deadline)).await?.into_inner();
-        r.planes.into_iter().next().context("no plane found")
-    }
-    .await;
+    let r = dominant_plane(c, clouds, "sac_plane_test.pcd", 0.03, deadline).await;
     match r {
         Ok(p) => {
             let ratios = [p.a / p.d, p.b / p.d, p.c / p.d];
@@ -385,19 +393,7 @@ async fn check_table_plane(
     let want_inliers = 123_740f64;
     let expected = "normal within 2 deg of (0.0162,-0.8378,-0.5457), inliers 123740 +-5%".to_string();
     let t = Instant::now();
-    let r = async {
-        let req = FitPlanesRequest {
-            cloud: Some(clouds.msg("table_scene_mug_stereo_textured.pcd")?),
-            distance_threshold_m: 0.01,
-            hypotheses: 1000,
-            seed: 1,
-            max_planes: 1,
-            min_inliers: 0,
-        };
-        let r = c.fit_planes(with_deadline(req, deadline)).await?.into_inner();
-        r.planes.into_iter().next().context("no plane found")
-    }
-    .await;
+    let r = dominant_plane(c, clouds, "table_scene_mug_stereo_textured.pcd", 0.01, deadline).await;
     match r {
         Ok(p) => {
             let n = Vector3::new(p.a, p.b, p.c);

@@ -1,0 +1,1 @@
+//! Simulated busy box (work in progress).

@@ -7,7 +7,12 @@ use std::path::PathBuf;
 use prost_types::FileDescriptorSet;
 
 /// Paths relative to this crate (the include root is `.`).
-const PROTOS: &[&str] = &["surrogate/v1/perception_service.proto", "surrogate/v1/sensor.proto"];
+const PROTOS: &[&str] = &[
+    "surrogate/v1/frames.proto",
+    "surrogate/v1/perception_service.proto",
+    "surrogate/v1/sensor.proto",
+    "surrogate/v1/simulator.proto",
+];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Printed by hand as well: cheap, and emit_rerun_if_changed has had gaps

@@ -52,6 +52,15 @@ impl Intrinsics {
     }
 }
 
+/// The one conversion of raw integer depth (e.g. millimetres, or TUM's
+/// 1/5000 m) to metres: 0 means no depth (NaN). Dividing in f64 and rounding
+/// once makes it exact to the f32, so the same depth read as millimetres or
+/// as TUM units, or re-encoded, gives the same bits (recordings replay
+/// bit-identically).
+pub fn metres_from_raw_depth(raw: u16, units_per_metre: f64) -> f32 {
+    if raw == 0 { f32::NAN } else { (raw as f64 / units_per_metre) as f32 }
+}
+
 /// A depth image in metres along the optical axis (REP 118 `32FC1`).
 /// Zero, negative and non-finite values mean "no depth".
 #[derive(Debug, Clone, PartialEq)]
@@ -64,7 +73,7 @@ pub struct DepthImage {
 impl DepthImage {
     /// From raw `16UC1` millimetres (0 = invalid).
     pub fn from_millimetres(width: u32, height: u32, depth_mm: &[u16]) -> Self {
-        let depth_m = depth_mm.iter().map(|&d| if d == 0 { f32::NAN } else { d as f32 * 1e-3 }).collect();
+        let depth_m = depth_mm.iter().map(|&d| metres_from_raw_depth(d, 1000.0)).collect();
         Self { width, height, depth_m }
     }
 

@@ -411,7 +411,7 @@ pub fn decode_depth(img: &Image, name: &str) -> Result<DepthImage> {
             let z = match *px {
                 [a, b] => {
                     let mm = if be { u16::from_be_bytes([a, b]) } else { u16::from_le_bytes([a, b]) };
-                    if mm == 0 { f32::NAN } else { mm as f32 * 1e-3 }
+                    surrogate_compute::types::metres_from_raw_depth(mm, 1000.0)
                 }
                 [a, b, c, d] => {
                     if be {

@@ -22,3 +22,9 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 
 /// Full name of the perception service, as health checks and reflection use it.
 pub const PERCEPTION_SERVICE_NAME: &str = "surrogate.v1.PerceptionService";
+
+/// Full name of the frame service.
+pub const FRAME_SERVICE_NAME: &str = "surrogate.v1.FrameService";
+
+/// Full name of the simulator service.
+pub const SIMULATOR_SERVICE_NAME: &str = "surrogate.v1.SimulatorService";

@@ -3,6 +3,9 @@
 //! | error | code |
 //! |---|---|
 //! | `ConversionError`, `ComputeError::InvalidInput`, `ServiceError::InvalidArgument` | INVALID_ARGUMENT, message "invalid FIELD: REASON" plus a `google.rpc.BadRequest` field violation |
+//! | `ServiceError::NotFound` (a frame that left the ring) | NOT_FOUND |
+//! | `ServiceError::FailedPrecondition` (e.g. PushFrames without the push source) | FAILED_PRECONDITION |
+//! | `ServiceError::DeadlineExceeded` (the server's own deadline, an idle push stream) | DEADLINE_EXCEEDED |
 //! | `ComputeError::GpuUnavailable`, `ComputeError::DeviceLost` | UNAVAILABLE (transient: the engine falls back to the CPU) |
 //! | `ComputeError::Gpu`, a panicked or cancelled kernel task, anything else | INTERNAL |
 
@@ -27,6 +30,15 @@ pub enum ServiceError {
     /// The blocking kernel task panicked or was cancelled.
     #[error("kernel task failed: {0}")]
     Task(String),
+    /// The thing asked for does not exist (any more).
+    #[error("{0}")]
+    NotFound(String),
+    /// The call does not fit the service's state or configuration.
+    #[error("{0}")]
+    FailedPrecondition(String),
+    /// The server's own deadline passed.
+    #[error("{0}")]
+    DeadlineExceeded(String),
 }
 
 impl ServiceError {
@@ -75,8 +87,15 @@ impl From<ServiceError> for Status {
         }
         let code = match &err {
             ServiceError::Compute(ComputeError::GpuUnavailable(_) | ComputeError::DeviceLost(_)) => Code::Unavailable,
+            ServiceError::NotFound(_) => Code::NotFound,
+            ServiceError::FailedPrecondition(_) => Code::FailedPrecondition,
+            ServiceError::DeadlineExceeded(_) => Code::DeadlineExceeded,
             _ => Code::Internal,
         };
+        if code != Code::Internal && code != Code::Unavailable {
+            tracing::debug!(error = %err, ?code, "request refused");
+            return Status::new(code, err.to_string());
+        }
         tracing::error!(error = %err, ?code, "request failed");
         Status::new(code, err.to_string())
     }
@@ -108,5 +127,8 @@ mod tests {
         assert_eq!(code(ComputeError::Gpu("x".into()).into()), Code::Internal);
         assert_eq!(code(ServiceError::Task("panic".into())), Code::Internal);
         assert_eq!(code(ConversionError::new("cloud.data", "short").into()), Code::InvalidArgument);
+        assert_eq!(code(ServiceError::NotFound("frame 3".into())), Code::NotFound);
+        assert_eq!(code(ServiceError::FailedPrecondition("no sim".into())), Code::FailedPrecondition);
+        assert_eq!(code(ServiceError::DeadlineExceeded("late".into())), Code::DeadlineExceeded);
     }
 }

@@ -64,23 +64,43 @@ impl PerceptionApi {
         &self.engine
     }
 
-    /// Run `f` with a clone of the engine on the blocking pool.
-    async fn blocking<T, F>(&self, f: F) -> Result<T, Status>
+    pub fn limits(&self) -> ServiceLimits {
+        self.limits
+    }
+
+    /// Run `f` with a clone of the engine on the blocking pool, within the
+    /// server's deadline. The deadline is enforced here rather than by the
+    /// server for every route, because streaming calls (PushFrames) stay
+    /// open far longer than any one request; a shorter client deadline
+    /// (`grpc-timeout`) still applies to every call.
+    pub(crate) async fn blocking<T, F>(&self, f: F) -> Result<T, Status>
     where
         T: Send + 'static,
         F: FnOnce(Engine) -> Result<T, ServiceError> + Send + 'static,
     {
-        let permit = Arc::clone(&self.permits).acquire_owned().await.map_err(|e| ServiceError::Task(e.to_string()))?;
-        let engine = self.engine.clone();
-        let joined = tokio::task::spawn_blocking(move || {
-            let _permit = permit;
-            f(engine)
-        })
-        .await;
-        match joined {
-            Ok(r) => r.map_err(Status::from),
-            Err(e) if e.is_panic() => Err(ServiceError::Task("a kernel panicked".into()).into()),
-            Err(e) => Err(ServiceError::Task(e.to_string()).into()),
+        let deadline = self.limits.request_timeout;
+        let run = async {
+            let permit =
+                Arc::clone(&self.permits).acquire_owned().await.map_err(|e| ServiceError::Task(e.to_string()))?;
+            let engine = self.engine.clone();
+            let joined = tokio::task::spawn_blocking(move || {
+                let _permit = permit;
+                f(engine)
+            })
+            .await;
+            match joined {
+                Ok(r) => r.map_err(Status::from),
+                Err(e) if e.is_panic() => Err(ServiceError::Task("a kernel panicked".into()).into()),
+                Err(e) => Err(ServiceError::Task(e.to_string()).into()),
+            }
+        };
+        match tokio::time::timeout(deadline, run).await {
+            Ok(r) => r,
+            Err(_) => Err(ServiceError::DeadlineExceeded(format!(
+                "the server's deadline of {} ms passed",
+                deadline.as_millis()
+            ))
+            .into()),
         }
     }
 }

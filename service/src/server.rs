@@ -1,4 +1,5 @@
-//! Server composition: the perception service with raised message limits,
+//! Server composition: the perception, frame and simulator services with
+//! the frame source that feeds them, raised message limits,
 //! standard health (`grpc.health.v1`) and reflection (v1 and v1alpha, so
 //! grpcurl works without the proto files), a server-side deadline, HTTP/2
 //! keepalive, and gRPC-web over HTTP/1.1 for browser clients (unary calls;
@@ -15,7 +16,16 @@ use tonic::transport::Server;
 use tonic::transport::server::TcpIncoming;
 use tonic_health::ServingStatus;
 
+use std::sync::Arc;
+
+use surrogate_proto::v1::frame_service_server::FrameServiceServer;
+use surrogate_proto::v1::simulator_service_server::SimulatorServiceServer;
+
+use crate::frame_api::FrameApi;
+use crate::frames::{DEFAULT_RING_CAPACITY, FrameStore};
 use crate::perception::{PerceptionApi, ServiceLimits};
+use crate::simulator_api::SimulatorApi;
+use crate::sources::{self, SourceConfig};
 
 /// 64 MiB. Set on purpose: tonic's default decode cap is 4 MiB, and one
 /// 640x480 organised cloud is 3.7 MB as xyz float32 and 4.9 MB at 16 bytes
@@ -23,8 +33,9 @@ use crate::perception::{PerceptionApi, ServiceLimits};
 /// caps encoding (tonic's default is unlimited), so a response is bounded too.
 pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 
-/// Server-side deadline of every call; a shorter client deadline
-/// (`grpc-timeout`) wins. tonic answers an expired deadline with CANCELLED.
+/// Server-side deadline of every unary call, and the longest gap between two
+/// pushed frames; a shorter client deadline (`grpc-timeout`) wins. tonic
+/// answers an expired client deadline with CANCELLED.
 pub const DEFAULT_REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// HTTP/2 ping interval: finds dead TCP peers within seconds even when idle.
@@ -50,6 +61,10 @@ pub struct ServerConfig {
     pub http2_keepalive_timeout: Duration,
     /// Kernel jobs allowed to run at once (each one already uses every core).
     pub max_concurrent_kernels: usize,
+    /// What feeds frames to the service.
+    pub source: SourceConfig,
+    /// Frames kept for GetFrame and tracking.
+    pub ring_capacity: usize,
 }
 
 impl Default for ServerConfig {
@@ -62,6 +77,8 @@ impl Default for ServerConfig {
             http2_keepalive_interval: DEFAULT_KEEPALIVE_INTERVAL,
             http2_keepalive_timeout: DEFAULT_KEEPALIVE_TIMEOUT,
             max_concurrent_kernels: 2,
+            source: SourceConfig::None,
+            ring_capacity: DEFAULT_RING_CAPACITY,
         }
     }
 }
@@ -78,12 +95,52 @@ pub async fn serve_with_listener(
 ) -> anyhow::Result<()> {
     let limits = ServiceLimits { max_message_bytes: config.max_message_bytes, request_timeout: config.request_timeout };
     let api = PerceptionApi::new(engine, limits, config.max_concurrent_kernels);
+
+    // The frame source: started before serving, so a bad replay path or sim
+    // setting fails the start-up instead of a later call.
+    let source_name = config.source.name();
+    let store = Arc::new(FrameStore::new(source_name.clone(), config.ring_capacity));
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let mut sim_handle = None;
+    let source_task = match &config.source {
+        SourceConfig::None | SourceConfig::Push => None,
+        SourceConfig::Sim(sim_config) => {
+            let sim = Arc::new(sources::sim::SimHandle::new(sim_config).context("starting the simulated busy box")?);
+            sim_handle = Some(Arc::clone(&sim));
+            Some(tokio::spawn(sources::sim::run(sim, Arc::clone(&store), stop_rx)))
+        }
+        SourceConfig::Replay(replay_config) => {
+            let rc = replay_config.clone();
+            let replay = tokio::task::spawn_blocking(move || sources::replay::open(&rc))
+                .await
+                .context("replay start-up task failed")?
+                .with_context(|| format!("cannot replay {}", replay_config.path.display()))?;
+            Some(tokio::spawn(sources::replay::run(
+                Arc::new(replay),
+                replay_config.clone(),
+                Arc::clone(&store),
+                stop_rx,
+            )))
+        }
+    };
+
+    let frames = FrameServiceServer::new(FrameApi::new(
+        Arc::clone(&store),
+        api.clone(),
+        matches!(config.source, SourceConfig::Push),
+        stop_tx.subscribe(),
+    ))
+    .max_decoding_message_size(config.max_message_bytes)
+    .max_encoding_message_size(config.max_message_bytes);
+    let simulator = SimulatorServiceServer::new(SimulatorApi::new(sim_handle, source_name));
     let perception = PerceptionServiceServer::new(api)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);
 
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<PerceptionServiceServer<PerceptionApi>>().await;
+    health_reporter.set_serving::<FrameServiceServer<FrameApi>>().await;
+    health_reporter.set_serving::<SimulatorServiceServer<SimulatorApi>>().await;
     health_reporter.set_service_status("", ServingStatus::Serving).await;
 
     let reflection = || {
@@ -95,20 +152,32 @@ pub async fn serve_with_listener(
     let reflection_v1alpha = reflection().build_v1alpha().context("building reflection v1alpha")?;
 
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
-    Server::builder()
+    // No server-wide `timeout`: it would also cut long-lived streams
+    // (PushFrames). Unary handlers enforce `request_timeout` themselves and
+    // every call honours the client's `grpc-timeout`.
+    let served = Server::builder()
         .accept_http1(true)
         .layer(tonic_web::GrpcWebLayer::new())
-        .timeout(config.request_timeout)
         .http2_keepalive_interval(Some(config.http2_keepalive_interval))
         .http2_keepalive_timeout(Some(config.http2_keepalive_timeout))
         .add_service(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(perception)
-        .serve_with_incoming_shutdown(incoming, shutdown)
+        .add_service(frames)
+        .add_service(simulator)
+        .serve_with_incoming_shutdown(incoming, async {
+            shutdown.await;
+            // Ends the sources and the open frame streams; graceful shutdown
+            // would otherwise wait for endless streams.
+            let _ = stop_tx.send(true);
+        })
         .await
-        .context("gRPC server failed")?;
-    Ok(())
+        .context("gRPC server failed");
+    if let Some(task) = source_task {
+        let _ = task.await;
+    }
+    served
 }
 
 /// Create the engine, bind `config.addr`, log what serves, and serve until
@@ -128,8 +197,9 @@ pub async fn run(config: ServerConfig) -> anyhow::Result<()> {
     let status = engine.status();
     tracing::info!(%addr, backend = %status.active.kind, adapter = %status.active.adapter_name, "serving");
     println!(
-        "surrogate: serving {} on {addr}; backend {} ({}, {}, device type {}){}",
+        "surrogate: serving {} on {addr}; frame source {}; backend {} ({}, {}, device type {}){}",
         surrogate_proto::PERCEPTION_SERVICE_NAME,
+        config.source.name(),
         status.active.kind,
         status.active.adapter_name,
         status.active.driver,

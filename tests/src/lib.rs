@@ -10,7 +10,9 @@ use anyhow::Context as _;
 use surrogate_compute::{BackendChoice, ComputeError, Engine, Point3};
 use surrogate_proto::convert;
 use surrogate_proto::v1::PointCloud2;
+use surrogate_proto::v1::frame_service_client::FrameServiceClient;
 use surrogate_proto::v1::perception_service_client::PerceptionServiceClient;
+use surrogate_proto::v1::simulator_service_client::SimulatorServiceClient;
 use surrogate_service::server::{ServerConfig, serve_with_listener};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -69,6 +71,24 @@ impl TestServer {
     pub async fn with_backend(choice: BackendChoice) -> anyhow::Result<Self> {
         let engine = engine(choice).await?.with_context(|| format!("creating a {choice:?} engine"))?;
         Self::start(engine, ServerConfig::default()).await
+    }
+
+    /// Serve the given backend with `config` (e.g. a frame source).
+    pub async fn with_config(choice: BackendChoice, config: ServerConfig) -> anyhow::Result<Self> {
+        let engine = engine(choice).await?.with_context(|| format!("creating a {choice:?} engine"))?;
+        Self::start(engine, config).await
+    }
+
+    /// The frame service client, with the server's message cap.
+    pub fn frames(&self) -> FrameServiceClient<Channel> {
+        FrameServiceClient::new(self.channel.clone())
+            .max_decoding_message_size(self.config.max_message_bytes)
+            .max_encoding_message_size(usize::MAX)
+    }
+
+    /// The simulator service client.
+    pub fn simulator(&self) -> SimulatorServiceClient<Channel> {
+        SimulatorServiceClient::new(self.channel.clone())
     }
 
     /// The generated client, with the server's message cap for decoding and

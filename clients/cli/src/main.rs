@@ -4,6 +4,8 @@
 //! - `selfcheck`: wait for health SERVING, then run PCL's test-cloud oracles
 //!   through the service and print a check / expected / got / PASS-FAIL
 //!   table; exits non-zero on any failure.
+//! - `frames`: stream frames and summarise them (ids, skips, rate, valid
+//!   depth, the simulator's ground truth).
 //!
 //! Every call carries a deadline (`Request::set_timeout`, which sends
 //! `grpc-timeout` so the server learns it too).
@@ -27,12 +29,14 @@ use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 
+mod frames;
+
 /// Matches the server's default cap (64 MiB): responses can carry whole
 /// 640x480 clouds, above tonic's 4 MiB default.
-const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+pub(crate) const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 
 /// Deadline of small calls (info, health).
-const SHORT_DEADLINE: Duration = Duration::from_secs(5);
+pub(crate) const SHORT_DEADLINE: Duration = Duration::from_secs(5);
 
 #[derive(Debug, Parser)]
 #[command(name = "surrogate-cli", version, about = "Client of the Surrogate perception service")]
@@ -61,6 +65,20 @@ enum Command {
         /// Deadline of each kernel call, in seconds.
         #[arg(long, default_value_t = 60)]
         deadline_secs: u64,
+    },
+    /// Stream frames from the service and summarise them.
+    Frames {
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        addr: String,
+        /// Frames to receive.
+        #[arg(long, default_value_t = 30)]
+        count: u64,
+        /// Highest rate to ask for, in Hz (0 = every frame).
+        #[arg(long, default_value_t = 0.0)]
+        max_rate_hz: f64,
+        /// How long to wait for health SERVING and for each frame, in seconds.
+        #[arg(long, default_value_t = 30)]
+        wait_secs: u64,
     },
 }
 
@@ -92,6 +110,11 @@ fn real_main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Frames { addr, count, max_rate_hz, wait_secs } => rt.block_on(async {
+            let wait = Duration::from_secs(wait_secs);
+            let channel = wait_serving(&addr, wait).await?;
+            frames::frames(channel, count, max_rate_hz, wait).await
+        }),
     }
 }
 

@@ -1,0 +1,232 @@
+//! The simulated busy box as a frame source: renders the scene at a fixed
+//! rate and ingests each frame, with ground truth, into the store. Simulated
+//! time is `frame_index / rate_hz`, not the wall clock, so a run is
+//! reproducible for a seed even when rendering falls behind.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use surrogate_compute::{DepthImage, Intrinsics};
+use surrogate_sim::{
+    JointTrajectory, LabelInfo, NoiseModel, RenderedFrame, Renderer, Scene, Script, SimError, VirtualKinect,
+};
+use tokio::sync::watch;
+
+use crate::frames::{Frame, FrameStore, Payload};
+
+/// Settings of the simulated source.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Seed of the noise and (with `random_layout`) of the layout.
+    pub seed: u64,
+    /// Random but valid layout from the seed instead of the default one.
+    pub random_layout: bool,
+    /// Frames per second, wall clock and simulated.
+    pub rate_hz: f64,
+    /// Depth and colour error model.
+    pub noise: NoiseModel,
+    /// Animation from t = 0.
+    pub script: Script,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self { seed: 0, random_layout: false, rate_hz: 15.0, noise: NoiseModel::kinect(), script: Script::default() }
+    }
+}
+
+/// One joint's animation, in simulated seconds from `start_s`.
+#[derive(Debug, Clone)]
+struct Animation {
+    name: String,
+    trajectory: JointTrajectory,
+    start_s: f64,
+}
+
+#[derive(Debug)]
+struct SimState {
+    scene: Scene,
+    next_frame_index: u64,
+    animations: Vec<Animation>,
+}
+
+/// The running simulator, shared by the render loop and SimulatorService.
+#[derive(Debug)]
+pub struct SimHandle {
+    state: Mutex<SimState>,
+    renderer: Renderer,
+    seed: u64,
+    rate_hz: f64,
+    labels: Vec<LabelInfo>,
+}
+
+/// An error about entry `index` of a request's list.
+#[derive(Debug)]
+pub struct IndexedSimError {
+    pub index: usize,
+    pub error: SimError,
+}
+
+impl SimHandle {
+    pub fn new(config: &SimConfig) -> Result<Self, SimError> {
+        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 1000.0) {
+            return Err(SimError::InvalidParameter {
+                field: "rate_hz".into(),
+                reason: format!("{} must be in (0, 1000]", config.rate_hz),
+            });
+        }
+        let scene = if config.random_layout { Scene::random_busy_box(config.seed) } else { Scene::default_busy_box() };
+        config.script.validate(&scene)?;
+        let camera = VirtualKinect { noise: config.noise.clone(), ..VirtualKinect::default_pr2() };
+        let animations = config
+            .script
+            .entries
+            .iter()
+            .map(|(name, trajectory)| Animation { name: name.clone(), trajectory: trajectory.clone(), start_s: 0.0 })
+            .collect();
+        let labels = scene.labels();
+        Ok(Self {
+            state: Mutex::new(SimState { scene, next_frame_index: 0, animations }),
+            renderer: Renderer::new(camera),
+            seed: config.seed,
+            rate_hz: config.rate_hz,
+            labels,
+        })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, SimState> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+
+    pub fn labels(&self) -> &[LabelInfo] {
+        &self.labels
+    }
+
+    pub fn camera(&self) -> &VirtualKinect {
+        self.renderer.camera()
+    }
+
+    /// The scene now, the next frame index and the simulated time of that
+    /// frame.
+    pub fn snapshot(&self) -> (Scene, u64, f64) {
+        let st = self.lock();
+        (st.scene.clone(), st.next_frame_index, st.next_frame_index as f64 / self.rate_hz)
+    }
+
+    /// Advance one frame (animations applied) and render it. Blocking: call
+    /// it off the async workers.
+    pub fn step(&self) -> RenderedFrame {
+        let (scene, index, time_s) = {
+            let mut st = self.lock();
+            let index = st.next_frame_index;
+            st.next_frame_index += 1;
+            let time_s = index as f64 / self.rate_hz;
+            let SimState { scene, animations, .. } = &mut *st;
+            for a in animations.iter() {
+                let value = a.trajectory.value_at((time_s - a.start_s).max(0.0));
+                // Validated against the limits when accepted; a value that
+                // still fails (rounding at a limit) keeps the previous one.
+                if let Err(e) = scene.set_joint(&a.name, value) {
+                    tracing::warn!("animation of {}: {e}", a.name);
+                }
+            }
+            (scene.clone(), index, time_s)
+        };
+        self.renderer.render(&scene, index, time_s, self.seed)
+    }
+
+    /// Set joints, all or nothing; stops their animations.
+    pub fn set_joints(&self, joints: &[(String, f64)]) -> Result<Scene, IndexedSimError> {
+        let mut st = self.lock();
+        let mut scene = st.scene.clone();
+        for (index, (name, value)) in joints.iter().enumerate() {
+            if joints[..index].iter().any(|(n, _)| n == name) {
+                return Err(IndexedSimError {
+                    index,
+                    error: SimError::InvalidParameter { field: "name".into(), reason: format!("{name:?} is repeated") },
+                });
+            }
+            scene.set_joint(name, *value).map_err(|error| IndexedSimError { index, error })?;
+        }
+        st.animations.retain(|a| !joints.iter().any(|(n, _)| *n == a.name));
+        st.scene = scene.clone();
+        Ok(scene)
+    }
+
+    /// Start animations at the next frame; validated as a whole. Returns the
+    /// simulated start time.
+    pub fn animate(&self, entries: Vec<(String, JointTrajectory)>) -> Result<f64, IndexedSimError> {
+        let mut st = self.lock();
+        for (index, (name, trajectory)) in entries.iter().enumerate() {
+            if entries[..index].iter().any(|(n, _)| n == name) {
+                return Err(IndexedSimError {
+                    index,
+                    error: SimError::InvalidParameter { field: "name".into(), reason: format!("{name:?} is repeated") },
+                });
+            }
+            let one = Script { entries: vec![(name.clone(), trajectory.clone())] };
+            one.validate(&st.scene).map_err(|error| IndexedSimError { index, error })?;
+        }
+        let start_s = st.next_frame_index as f64 / self.rate_hz;
+        st.animations.retain(|a| !entries.iter().any(|(n, _)| *n == a.name));
+        st.animations.extend(entries.into_iter().map(|(name, trajectory)| Animation { name, trajectory, start_s }));
+        Ok(start_s)
+    }
+}
+
+/// A rendered frame as a store frame.
+pub fn frame_from_render(r: RenderedFrame, camera: &VirtualKinect, source: Arc<str>) -> Frame {
+    let k = camera.intrinsics;
+    let intrinsics = Intrinsics { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+    let depth_is_mm = super::depth_is_whole_mm(&r.depth_m);
+    Frame {
+        id: 0,
+        timestamp: crate::frames::wire::now_timestamp(),
+        source,
+        sequence: r.truth.frame_index,
+        payload: Payload::Rgbd {
+            intrinsics,
+            depth: DepthImage { width: r.width, height: r.height, depth_m: r.depth_m },
+            depth_is_mm,
+            rgb: Some(r.rgb),
+            labels: Some(r.labels),
+        },
+        base_from_camera: Some(camera.base_from_camera),
+        truth: Some(Arc::new(r.truth)),
+    }
+}
+
+/// Render and ingest frames at the configured rate until `stop` turns true.
+/// Ticks that rendering overran are skipped, not bunched up.
+pub async fn run(sim: Arc<SimHandle>, store: Arc<FrameStore>, mut stop: watch::Receiver<bool>) {
+    let period = Duration::from_secs_f64(1.0 / sim.rate_hz());
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let source: Arc<str> = Arc::from("sim");
+    loop {
+        tokio::select! {
+            _ = ticker.tick() => {}
+            _ = stop.changed() => return,
+        }
+        if *stop.borrow() {
+            return;
+        }
+        let s = Arc::clone(&sim);
+        let rendered = match tokio::task::spawn_blocking(move || s.step()).await {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::error!("simulator render task failed: {e}; the simulated source stops");
+                return;
+            }
+        };
+        store.ingest(frame_from_render(rendered, sim.camera(), Arc::clone(&source)));
+    }
+}

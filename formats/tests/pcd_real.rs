@@ -168,3 +168,17 @@ fn real_clouds_round_trip_in_every_encoding() {
         }
     }
 }
+
+/// README: the same carton as milk.pcd with colour; every point finite.
+#[test]
+fn milk_color_binary_compressed_with_rgba() {
+    let c = load("milk_color.pcd");
+    assert_eq!(c.len(), 13_704);
+    let xyz = c.xyz().expect("xyz");
+    assert_all_finite("milk_color.pcd", &xyz);
+    let rgba = c.rgba().expect("rgba field");
+    assert_eq!(rgba.len(), 13_704);
+    let distinct: std::collections::BTreeSet<u32> = rgba.iter().map(|v| v & 0x00ff_ffff).collect();
+    assert!(distinct.len() > 100, "{} distinct colours", distinct.len());
+    assert_bbox("milk_color.pcd", bbox(&xyz), bbox(&load("milk.pcd").xyz().expect("xyz")));
+}

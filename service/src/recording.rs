@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use serde::{Deserialize, Serialize};
 use surrogate_formats::tum::{self, TumPose, TumWriter};
-use surrogate_sim::{FrameTruth, LabelInfo, Pose, Script};
+use surrogate_sim::{CameraIntrinsics, FrameTruth, LabelInfo, Pose, Script};
 
 use crate::sources::sim::{SimConfig, SimHandle};
 
@@ -26,22 +26,11 @@ pub const LABELS_DIR: &str = "labels";
 /// whole millimetres are stored exactly (x5).
 pub const DEPTH_UNITS_PER_METRE: f64 = 5000.0;
 
-/// Pinhole intrinsics as stored in surrogate.json.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct CameraMeta {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
-
 /// surrogate.json.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RecordingMeta {
     pub format: String,
-    pub camera: CameraMeta,
+    pub camera: CameraIntrinsics,
     pub base_from_camera: Pose,
     pub depth_units_per_metre: f64,
     pub seed: u64,
@@ -129,10 +118,9 @@ pub fn record(dir: &Path, config: &SimConfig, frames: u64, mut progress: impl Fn
     truth_out.flush()?;
     labels_index.flush()?;
     tum::write_groundtruth(dir.join("groundtruth.txt"), &poses)?;
-    let k = sim.camera().intrinsics;
     let meta = RecordingMeta {
         format: FORMAT.into(),
-        camera: CameraMeta { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
+        camera: sim.camera().intrinsics,
         base_from_camera: Pose::from(&sim.camera().base_from_camera),
         depth_units_per_metre: DEPTH_UNITS_PER_METRE,
         seed: config.seed,

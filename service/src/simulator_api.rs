@@ -122,9 +122,7 @@ impl SimulatorService for SimulatorApi {
     async fn get_scene(&self, _req: Request<GetSceneRequest>) -> Result<Response<GetSceneResponse>, Status> {
         let sim = self.sim()?;
         let (scene, next_frame_index, time_s) = sim.snapshot();
-        let k = sim.camera().intrinsics;
-        let intrinsics =
-            surrogate_compute::Intrinsics { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+        let intrinsics = wire::intrinsics_of(&sim.camera().intrinsics);
         Ok(Response::new(GetSceneResponse {
             mechanisms: mechanisms(&scene, sim),
             labels: sim

@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use crate::error::{SimError, finite, positive};
 
 /// Pinhole intrinsics of the RGB (and registered depth) image, in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CameraIntrinsics {
     pub width: u32,
     pub height: u32,

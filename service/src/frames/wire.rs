@@ -20,6 +20,11 @@ type Result<T> = std::result::Result<T, ConversionError>;
 /// The optical frame name put on images and clouds the service sends.
 pub const CAMERA_FRAME_ID: &str = "camera_optical";
 
+/// The simulator's intrinsics as the compute engine's.
+pub fn intrinsics_of(k: &surrogate_sim::CameraIntrinsics) -> surrogate_compute::Intrinsics {
+    surrogate_compute::Intrinsics { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy }
+}
+
 /// Now as a protobuf timestamp.
 pub fn now_timestamp() -> prost_types::Timestamp {
     prost_types::Timestamp::from(std::time::SystemTime::now())

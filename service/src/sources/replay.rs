@@ -115,14 +115,8 @@ fn open_sequence(dir: &Path, config: &ReplayConfig) -> anyhow::Result<SequenceRe
     }
     // TUM's own folders carry no intrinsics; the Kinect default is what TUM
     // documents for its raw depth ("ROS default").
-    let intrinsics = meta.as_ref().map_or(Intrinsics::KINECT_640X480, |m| Intrinsics {
-        width: m.camera.width,
-        height: m.camera.height,
-        fx: m.camera.fx,
-        fy: m.camera.fy,
-        cx: m.camera.cx,
-        cy: m.camera.cy,
-    });
+    let intrinsics =
+        meta.as_ref().map_or(Intrinsics::KINECT_640X480, |m| crate::frames::wire::intrinsics_of(&m.camera));
     intrinsics.validate().with_context(|| format!("{}: camera intrinsics", dir.display()))?;
     Ok(SequenceReplay { dir: dir.to_path_buf(), sequence, meta, truth, intrinsics })
 }

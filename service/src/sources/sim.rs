@@ -6,7 +6,7 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use surrogate_compute::{DepthImage, Intrinsics};
+use surrogate_compute::DepthImage;
 use surrogate_sim::{
     JointTrajectory, LabelInfo, NoiseModel, RenderedFrame, Renderer, Scene, Script, SimError, VirtualKinect,
 };
@@ -184,8 +184,7 @@ impl SimHandle {
 
 /// A rendered frame as a store frame.
 pub fn frame_from_render(r: RenderedFrame, camera: &VirtualKinect, source: Arc<str>) -> Frame {
-    let k = camera.intrinsics;
-    let intrinsics = Intrinsics { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+    let intrinsics = crate::frames::wire::intrinsics_of(&camera.intrinsics);
     let depth_is_mm = super::depth_is_whole_mm(&r.depth_m);
     Frame {
         id: 0,

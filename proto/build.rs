@@ -8,6 +8,7 @@ use prost_types::FileDescriptorSet;
 
 /// Paths relative to this crate (the include root is `.`).
 const PROTOS: &[&str] = &[
+    "surrogate/v1/affordance.proto",
     "surrogate/v1/frames.proto",
     "surrogate/v1/perception_service.proto",
     "surrogate/v1/sensor.proto",

@@ -5,6 +5,7 @@
 //! ([`recording`]), the status-code table ([`error`]) and server composition
 //! with health and reflection ([`server`]).
 
+pub mod affordance;
 pub mod error;
 pub mod frame_api;
 pub mod frames;

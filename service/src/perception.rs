@@ -15,14 +15,18 @@ use surrogate_proto::convert::{self, MAX_POINTS};
 use surrogate_proto::v1::downsample_request::Method;
 use surrogate_proto::v1::perception_service_server::PerceptionService;
 use surrogate_proto::v1::{
-    BackendChoice, BackendKind, DetectedPlane, DownsampleRequest, DownsampleResponse, FitPlanesRequest,
-    FitPlanesResponse, GetInfoRequest, GetInfoResponse, IcpAssociation, IcpMethod, IcpStopReason, Limits,
-    RegisterCloudsRequest, RegisterCloudsResponse, UnprojectDepthRequest, UnprojectDepthResponse,
+    BackendChoice, BackendKind, DetectedPlane, DownsampleRequest, DownsampleResponse, FitJointModelRequest,
+    FitJointModelResponse, FitPlanesRequest, FitPlanesResponse, GetInfoRequest, GetInfoResponse, IcpAssociation,
+    IcpMethod, IcpStopReason, Limits, RegisterCloudsRequest, RegisterCloudsResponse, SelectRequest, SelectResponse,
+    StepSuggestionRequest, StepSuggestionResponse, SuggestSegmentsRequest, SuggestSegmentsResponse,
+    TrackSegmentRequest, UnprojectDepthRequest, UnprojectDepthResponse,
 };
 use tokio::sync::Semaphore;
 use tonic::{Request, Response, Status};
 
+use crate::affordance::{self, Sessions};
 use crate::error::ServiceError;
+use crate::frames::FrameStore;
 
 /// Defaults for proto3 zero values, as documented in perception_service.proto.
 pub mod defaults {
@@ -49,6 +53,10 @@ pub struct ServiceLimits {
 pub struct PerceptionApi {
     engine: Engine,
     limits: ServiceLimits,
+    /// Where Select takes its frames from (None: stateless calls only).
+    frames: Option<Arc<FrameStore>>,
+    /// The supervisors' selections.
+    sessions: Arc<Sessions>,
     /// Bounds the kernel jobs running at once. A job whose client gave up
     /// keeps its permit until it finishes (blocking work cannot be cancelled),
     /// so abandoned requests cannot pile up unboundedly.
@@ -57,7 +65,27 @@ pub struct PerceptionApi {
 
 impl PerceptionApi {
     pub fn new(engine: Engine, limits: ServiceLimits, max_concurrent_kernels: usize) -> Self {
-        Self { engine, limits, permits: Arc::new(Semaphore::new(max_concurrent_kernels.max(1))) }
+        Self {
+            engine,
+            limits,
+            frames: None,
+            sessions: Arc::new(Sessions::default()),
+            permits: Arc::new(Semaphore::new(max_concurrent_kernels.max(1))),
+        }
+    }
+
+    /// Take frames for selections and tracking from `store`.
+    pub fn with_frames(mut self, store: Arc<FrameStore>) -> Self {
+        self.frames = Some(store);
+        self
+    }
+
+    pub(crate) fn frames(&self) -> Result<&Arc<FrameStore>, ServiceError> {
+        self.frames.as_ref().ok_or_else(|| ServiceError::FailedPrecondition("the service has no frame source".into()))
+    }
+
+    pub(crate) fn sessions(&self) -> &Arc<Sessions> {
+        &self.sessions
     }
 
     pub fn engine(&self) -> &Engine {
@@ -237,6 +265,40 @@ impl PerceptionService for PerceptionApi {
         })
         .await
         .map(Response::new)
+    }
+
+    async fn select(&self, req: Request<SelectRequest>) -> Result<Response<SelectResponse>, Status> {
+        affordance::select(self, req.into_inner()).await.map(Response::new)
+    }
+
+    async fn suggest_segments(
+        &self,
+        req: Request<SuggestSegmentsRequest>,
+    ) -> Result<Response<SuggestSegmentsResponse>, Status> {
+        affordance::suggest_segments(self, req.into_inner()).await.map(Response::new)
+    }
+
+    async fn step_suggestion(
+        &self,
+        req: Request<StepSuggestionRequest>,
+    ) -> Result<Response<StepSuggestionResponse>, Status> {
+        affordance::step_suggestion(self, req.into_inner()).map(Response::new).map_err(Status::from)
+    }
+
+    async fn fit_joint_model(
+        &self,
+        req: Request<FitJointModelRequest>,
+    ) -> Result<Response<FitJointModelResponse>, Status> {
+        affordance::fit_joint_model(self, req.into_inner()).await.map(Response::new)
+    }
+
+    type TrackSegmentStream = affordance::TrackStream;
+
+    async fn track_segment(
+        &self,
+        req: Request<TrackSegmentRequest>,
+    ) -> Result<Response<Self::TrackSegmentStream>, Status> {
+        affordance::track_segment(self, req.into_inner()).await.map(Response::new)
     }
 }
 

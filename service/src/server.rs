@@ -94,12 +94,12 @@ pub async fn serve_with_listener(
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let limits = ServiceLimits { max_message_bytes: config.max_message_bytes, request_timeout: config.request_timeout };
-    let api = PerceptionApi::new(engine, limits, config.max_concurrent_kernels);
 
     // The frame source: started before serving, so a bad replay path or sim
     // setting fails the start-up instead of a later call.
     let source_name = config.source.name();
     let store = Arc::new(FrameStore::new(source_name.clone(), config.ring_capacity));
+    let api = PerceptionApi::new(engine, limits, config.max_concurrent_kernels).with_frames(Arc::clone(&store));
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let mut sim_handle = None;
     let source_task = match &config.source {

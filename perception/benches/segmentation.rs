@@ -1,0 +1,62 @@
+//! Segment-suggestion latency on a 640x480 simulated busy-box frame, CPU backend, with the
+//! supervisor's rough rectangle (1.5x the box flap's image bounding box):
+//! - `suggest_segments`: from the organised cloud and normals already computed;
+//! - `end_to_end`: depth image to suggestions (unproject, normals, suggestions), the
+//!   call-to-answer figure the 50 ms target is about.
+//!
+//! `cargo bench -p surrogate-perception --bench segmentation`; for p95 run
+//! `cargo run --release -p surrogate-perception --example segmentation_latency`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use surrogate_compute::normals::NormalParams;
+use surrogate_compute::{DepthImage, Engine, Intrinsics, Kernels};
+use surrogate_perception::segmentation::{PixelRect, SelectOp, Selection, SuggestParams, ViewCamera, suggest_segments};
+use surrogate_sim::{Renderer, Scene, VirtualKinect};
+
+/// The default busy box's frame and a rectangle 1.5x the flap's bounding box.
+fn frame_and_rect() -> (DepthImage, PixelRect) {
+    let scene = Scene::default_busy_box();
+    let frame = Renderer::new(VirtualKinect::default_pr2()).render(&scene, 0, 0.0, 42);
+    let flap = scene.label_id(Some("box_flap"), "flap").expect("flap label");
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for (i, &l) in frame.labels.iter().enumerate() {
+        if l == flap {
+            let (u, v) = ((i % 640) as f64, (i / 640) as f64);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+    }
+    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, (u1 - u0 + 1.0) * 0.75, (v1 - v0 + 1.0) * 0.75);
+    let rect = PixelRect { u_min: cu - hu, v_min: cv - hv, u_max: cu + hu, v_max: cv + hv };
+    (DepthImage { width: frame.width, height: frame.height, depth_m: frame.depth_m }, rect)
+}
+
+fn bench(c: &mut Criterion) {
+    let engine = Engine::cpu();
+    let k: &dyn Kernels = engine.cpu_backend();
+    let (depth, rect) = frame_and_rect();
+    let intr = Intrinsics::KINECT_640X480;
+    let view = ViewCamera::sensor(intr);
+    let cloud = k.unproject(&depth, &intr).expect("unproject");
+    let normals = k.normals_organized(&cloud, &NormalParams::default()).expect("normals");
+    let mut sel = Selection::for_cloud(&cloud);
+    sel.apply(SelectOp::Add, &rect, &view, &cloud).expect("select");
+    let params = SuggestParams::default();
+    let mut g = c.benchmark_group("segmentation_640x480_cpu");
+    g.sample_size(30);
+    g.bench_function("suggest_segments", |b| {
+        b.iter(|| suggest_segments(k, &cloud, &normals, &sel, &params).expect("suggest"))
+    });
+    g.bench_function("end_to_end", |b| {
+        b.iter(|| {
+            let cloud = k.unproject(&depth, &intr).expect("unproject");
+            let normals = k.normals_organized(&cloud, &NormalParams::default()).expect("normals");
+            let mut sel = Selection::for_cloud(&cloud);
+            sel.apply(SelectOp::Add, &rect, &view, &cloud).expect("select");
+            suggest_segments(k, &cloud, &normals, &sel, &params).expect("suggest")
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,114 @@
+//! Per-frame tracking cost on 640x480 simulated frames, CPU backend: normals (full frame, as a
+//! live pipeline computes them once per frame, or only around the predicted footprint) plus
+//! point-to-plane ICP, for a ~5k and a ~20k point segment.
+//!
+//! `cargo bench -p surrogate-perception --bench tracking`
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use surrogate_compute::normals::NormalParams;
+use surrogate_compute::{Cloud, DepthImage, Engine, Intrinsics, Kernels, Point3};
+use surrogate_perception::tracking::{TrackState, Tracker, TrackerParams};
+use surrogate_sim::{Renderer, Scene, VirtualKinect};
+
+const K: Intrinsics = Intrinsics::KINECT_640X480;
+const FRAMES: usize = 16;
+
+struct Case {
+    name: &'static str,
+    mechanism: &'static str,
+    /// Joint value of frame 0 and its change per frame (30 frames/s).
+    q0: f64,
+    dq_per_frame: f64,
+    params: TrackerParams,
+}
+
+/// Frames of `mechanism` moving, and the model: its moving parts in frame 0.
+fn render(k: &dyn Kernels, case: &Case) -> (Vec<Point3>, Vec<Cloud>) {
+    let mut scene = Scene::default_busy_box();
+    let renderer = Renderer::new(VirtualKinect::default_pr2());
+    let moving: Vec<u16> = scene
+        .labels()
+        .iter()
+        .filter(|l| l.moving && l.mechanism.as_deref() == Some(case.mechanism))
+        .map(|l| l.id)
+        .collect();
+    let mut model = Vec::new();
+    let mut clouds = Vec::new();
+    for i in 0..FRAMES {
+        scene.set_joint(case.mechanism, case.q0 + case.dq_per_frame * i as f64).expect("joint within limits");
+        let f = renderer.render(&scene, i as u64, i as f64 / 30.0, 42);
+        let cloud =
+            k.unproject(&DepthImage { width: f.width, height: f.height, depth_m: f.depth_m }, &K).expect("unproject");
+        if i == 0 {
+            model = cloud
+                .points
+                .iter()
+                .zip(&f.labels)
+                .filter(|(p, l)| moving.contains(l) && p.iter().all(|c| c.is_finite()))
+                .map(|(p, _)| *p)
+                .collect();
+        }
+        clouds.push(cloud);
+    }
+    (model, clouds)
+}
+
+fn bench_tracking(c: &mut Criterion) {
+    let engine = Engine::cpu();
+    let k: &dyn Kernels = engine.cpu_backend();
+    let cases = [
+        Case {
+            name: "lever",
+            mechanism: "lever",
+            q0: -0.5,
+            dq_per_frame: 1f64.to_radians(),
+            params: TrackerParams::default(),
+        },
+        Case {
+            name: "drawer",
+            mechanism: "drawer",
+            q0: 0.02,
+            dq_per_frame: 0.05 / 30.0,
+            params: TrackerParams::default(),
+        },
+    ];
+    let mut group = c.benchmark_group("tracking_update_640x480_cpu");
+    group.sample_size(30);
+    for case in &cases {
+        let (model, clouds) = render(k, case);
+        let model_points = Tracker::new(&model, case.params).expect("tracker").model_points().len();
+        eprintln!("{}: segment {} points, model {} points after downsampling", case.name, model.len(), model_points);
+        for roi in [false, true] {
+            let label = format!(
+                "{}_{}k_seg_{}_model/{}",
+                case.name,
+                model.len() / 1000,
+                model_points,
+                if roi { "roi_normals" } else { "full_normals" }
+            );
+            let mut tracker = Tracker::new(&model, case.params).expect("tracker");
+            // Ping-pong through the frames so consecutive updates are always neighbours.
+            let order: Vec<usize> = (0..FRAMES).chain((1..FRAMES - 1).rev()).collect();
+            let mut i = 0usize;
+            group.bench_function(label, |b| {
+                b.iter(|| {
+                    let cloud = &clouds[order[i % order.len()]];
+                    i += 1;
+                    let u = if roi {
+                        tracker.update_with_roi_normals(k, cloud, &K, None).expect("update")
+                    } else {
+                        let n = k.normals_organized(cloud, &NormalParams::default()).expect("normals");
+                        tracker.update(k, cloud, &n, &K, None).expect("update")
+                    };
+                    // A lost track skips ICP and would flatter the figure.
+                    assert_eq!(u.state, TrackState::Tracking, "{:?}", u.reason);
+                    u.iterations
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_tracking);
+criterion_main!(benches);

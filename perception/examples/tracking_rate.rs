@@ -1,0 +1,220 @@
+//! Tracking rate and accuracy on the simulated busy box: a mechanism driven back and forth at
+//! constant speed (the lever at 30 deg/s by default), frames pre-rendered so only the
+//! tracker's per-frame work (normals + ICP) is timed. Prints one JSON line.
+//!
+//! `cargo run --release -p surrogate-perception --example tracking_rate -- [--frames 300]
+//!  [--mechanism lever] [--speed 0.5236] [--normals full|roi] [--prediction velocity|hold]
+//!  [--backend cpu|gpu] [--leaf 0.005] [--max-points 4000]`
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3 as NPoint3, Vector3};
+use surrogate_compute::normals::NormalParams;
+use surrogate_compute::{BackendChoice, DepthImage, Engine, Intrinsics, Kernels, Point3};
+use surrogate_perception::tracking::{Prediction, TrackAssociation, TrackState, Tracker, TrackerParams};
+use surrogate_sim::{Renderer, Scene, VirtualKinect};
+
+const K: Intrinsics = Intrinsics::KINECT_640X480;
+const FRAME_RATE_HZ: f64 = 30.0;
+
+struct Args {
+    frames: usize,
+    mechanism: String,
+    speed_per_s: f64,
+    roi_normals: bool,
+    prediction: Prediction,
+    gpu: bool,
+    association: TrackAssociation,
+    iterations: u32,
+    refine: u32,
+    leaf_m: f32,
+    max_points: usize,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args {
+        frames: 300,
+        mechanism: "lever".into(),
+        speed_per_s: 30f64.to_radians(),
+        roi_normals: false,
+        prediction: Prediction::ConstantVelocity,
+        gpu: false,
+        association: TrackerParams::default().association,
+        iterations: TrackerParams::default().max_iterations,
+        refine: TrackerParams::default().refine_point_to_point_iterations,
+        leaf_m: TrackerParams::default().voxel_leaf_m,
+        max_points: TrackerParams::default().max_model_points,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--frames" => a.frames = value()?.parse().map_err(|e| format!("--frames: {e}"))?,
+            "--mechanism" => a.mechanism = value()?,
+            "--speed" => a.speed_per_s = value()?.parse().map_err(|e| format!("--speed: {e}"))?,
+            "--normals" => a.roi_normals = value()? == "roi",
+            "--prediction" => {
+                a.prediction = if value()? == "hold" { Prediction::Hold } else { Prediction::ConstantVelocity }
+            }
+            "--backend" => a.gpu = value()? == "gpu",
+            "--association" => {
+                a.association = if value()? == "projective" {
+                    TrackAssociation::Projective
+                } else {
+                    TrackAssociation::NearestNeighborInRoi
+                }
+            }
+            "--refine" => a.refine = value()?.parse().map_err(|e| format!("--refine: {e}"))?,
+            "--iterations" => a.iterations = value()?.parse().map_err(|e| format!("--iterations: {e}"))?,
+            "--leaf" => a.leaf_m = value()?.parse().map_err(|e| format!("--leaf: {e}"))?,
+            "--max-points" => a.max_points = value()?.parse().map_err(|e| format!("--max-points: {e}"))?,
+            other => return Err(format!("unknown flag {other}")),
+        }
+    }
+    Ok(a)
+}
+
+/// Triangle wave at constant speed inside the joint's limits (kept 0.05 away from them).
+fn joint_value(t_s: f64, lower: f64, upper: f64, speed: f64) -> f64 {
+    let (lo, hi) = (lower + 0.05, upper - 0.05);
+    let span = hi - lo;
+    let start = lo + 0.1 * span;
+    let s = (start - lo + speed * t_s) % (2.0 * span);
+    if s <= span { lo + s } else { hi - (s - span) }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = parse_args()?;
+    let engine = if args.gpu { Engine::new(BackendChoice::Gpu)? } else { Engine::cpu() };
+    let k: &dyn Kernels = if args.gpu {
+        engine.gpu_backend().map(|g| g as &dyn Kernels).ok_or("no GPU backend")?
+    } else {
+        engine.cpu_backend()
+    };
+    let mut scene = Scene::default_busy_box();
+    let (lower, upper) = {
+        let m = scene.mechanism(&args.mechanism).ok_or("unknown mechanism")?;
+        (m.joint.lower, m.joint.upper)
+    };
+    let moving: Vec<u16> = scene
+        .labels()
+        .iter()
+        .filter(|l| l.moving && l.mechanism.as_deref() == Some(args.mechanism.as_str()))
+        .map(|l| l.id)
+        .collect();
+    let renderer = Renderer::new(VirtualKinect::default_pr2());
+
+    // Pre-render: whole-millimetre depth is exact as u16, a quarter of the memory of clouds.
+    let mut depths_mm = Vec::with_capacity(args.frames);
+    let mut truths = Vec::with_capacity(args.frames);
+    let mut model: Vec<Point3> = Vec::new();
+    for i in 0..args.frames {
+        let t_s = i as f64 / FRAME_RATE_HZ;
+        scene.set_joint(&args.mechanism, joint_value(t_s, lower, upper, args.speed_per_s))?;
+        let f = renderer.render(&scene, i as u64, t_s, 42);
+        let mm: Vec<u16> =
+            f.depth_m.iter().map(|&d| if d.is_finite() && d > 0.0 { (d * 1000.0).round() as u16 } else { 0 }).collect();
+        if i == 0 {
+            let cloud = k.unproject(&DepthImage::from_millimetres(f.width, f.height, &mm), &K)?;
+            model = cloud
+                .points
+                .iter()
+                .zip(&f.labels)
+                .filter(|(p, l)| moving.contains(l) && p.iter().all(|c| c.is_finite()))
+                .map(|(p, _)| *p)
+                .collect();
+        }
+        let base_from_moving = f
+            .truth
+            .mechanisms
+            .iter()
+            .find(|m| m.name == args.mechanism)
+            .ok_or("mechanism truth")?
+            .base_from_moving
+            .to_isometry();
+        truths.push((f.truth.base_from_camera.to_isometry(), base_from_moving));
+        depths_mm.push(mm);
+    }
+
+    let params = TrackerParams {
+        prediction: args.prediction,
+        voxel_leaf_m: args.leaf_m,
+        association: args.association,
+        max_iterations: args.iterations,
+        refine_point_to_point_iterations: args.refine,
+        max_model_points: args.max_points,
+        ..TrackerParams::default()
+    };
+    let mut tracker = Tracker::new(&model, params)?;
+    let mut c = Vector3::zeros();
+    for p in tracker.model_points() {
+        c += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    }
+    let c = NPoint3::from(c / tracker.model_points().len() as f64);
+    let (base_from_camera_0, base_from_moving_0) = truths[0];
+
+    let (mut ms, mut t_err_mm, mut r_err_deg) = (vec![], vec![], vec![]);
+    let mut not_tracking = 0usize;
+    // Per-frame figures on stderr, for tuning.
+    let verbose = std::env::var_os("TRACKING_VERBOSE").is_some();
+    for (mm, (base_from_camera, base_from_moving)) in depths_mm.iter().zip(&truths) {
+        let cloud = k.unproject(&DepthImage::from_millimetres(K.width, K.height, mm), &K)?;
+        let start = Instant::now();
+        let u = if args.roi_normals {
+            tracker.update_with_roi_normals(k, &cloud, &K, Some(base_from_camera))?
+        } else {
+            let normals = k.normals_organized(&cloud, &NormalParams::default())?;
+            tracker.update(k, &cloud, &normals, &K, Some(base_from_camera))?
+        };
+        ms.push(start.elapsed().as_secs_f64() * 1e3);
+        if u.state != TrackState::Tracking {
+            not_tracking += 1;
+        }
+        let truth: Isometry3<f64> =
+            base_from_camera.inverse() * base_from_moving * base_from_moving_0.inverse() * base_from_camera_0;
+        t_err_mm.push((u.camera_from_segment * c - truth * c).norm() * 1e3);
+        r_err_deg.push((u.camera_from_segment.rotation * truth.rotation.inverse()).angle().to_degrees());
+        if verbose {
+            eprintln!(
+                "{} {:?} it={} fit={:.3} inl={:.3} rmse={:.4} err={:.2}mm {:.3}deg {:?}",
+                u.sequence,
+                u.state,
+                u.iterations,
+                u.fitness,
+                u.inlier_ratio,
+                u.inlier_rmse_m,
+                t_err_mm[t_err_mm.len() - 1],
+                r_err_deg[r_err_deg.len() - 1],
+                u.reason
+            );
+        }
+    }
+    let total_s: f64 = ms.iter().sum::<f64>() / 1e3;
+    for v in [&mut ms, &mut t_err_mm, &mut r_err_deg] {
+        v.sort_by(f64::total_cmp);
+    }
+    let line = serde_json::json!({
+        "frames": args.frames,
+        "backend": k.info().kind.to_string(),
+        "mechanism": args.mechanism,
+        "segment_points": model.len(),
+        "model_points": tracker.model_points().len(),
+        "normals": if args.roi_normals { "roi" } else { "full_frame" },
+        "association": format!("{:?}", args.association),
+        "prediction": format!("{:?}", args.prediction),
+        "fps": args.frames as f64 / total_s,
+        "ms_median": percentile(&ms, 0.5),
+        "ms_p95": percentile(&ms, 0.95),
+        "median_translation_error_mm": percentile(&t_err_mm, 0.5),
+        "p95_translation_error_mm": percentile(&t_err_mm, 0.95),
+        "median_rotation_error_deg": percentile(&r_err_deg, 0.5),
+        "p95_rotation_error_deg": percentile(&r_err_deg, 0.95),
+        "frames_not_tracking": not_tracking,
+    });
+    println!("{line}");
+    Ok(())
+}

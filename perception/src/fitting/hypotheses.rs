@@ -1,0 +1,871 @@
+//! Ranked joint hypotheses from fitted edge chains (thesis section 3.4, steps 5 and 6).
+//!
+//! Circles (wheels, valves): the thesis's filter keeps circles whose diameter is at least
+//! `min_diameter_fraction` (50%) of the selection diameter; circles larger than
+//! `max_diameter_fraction` of it are rejected too (they cannot belong to the selection). Among
+//! the survivors the axis closest to the segment's plane normal is preferred through a score
+//! term. Chains that agree on one circle (a rim broken into pieces) are refitted together.
+//!
+//! Straight edges (flaps, levers, drawers): a long straight edge lying in the segment's plane
+//! along its boundary suggests a hinge; along an elongated segment it suggests a lever bar
+//! rotating about the segment normal at one end; any such edge also supports a drawer pull
+//! along the segment normal. A single frame cannot tell these apart, so all are offered, ranked,
+//! for the supervisor to toggle through (thesis 3.5).
+
+use std::f64::consts::PI;
+
+use nalgebra::Vector3;
+
+use super::chains::EdgeChain;
+use super::circle2d::CircleMethod;
+use super::geometry::{
+    Circle3Fit, DEFAULT_LM_MAX_ITERATIONS, GivenPlane, LineFit, PlaneChoice, PlaneSource, fit_circle_3d_with,
+    fit_line_3d,
+};
+use super::{FitError, check_point, check_positive, unit_direction};
+
+/// The selected segment, as segmentation reports it (camera frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentInfo {
+    /// Normal of the segment's best-fit plane (any sign; oriented towards the camera internally).
+    pub plane_normal: Vector3<f64>,
+    pub plane_point_m: Vector3<f64>,
+    pub centroid_m: Vector3<f64>,
+    /// The thesis's selection diameter: the largest distance between two selected points.
+    pub diameter_m: f64,
+    /// One-sigma uncertainty of `plane_normal`.
+    pub plane_normal_std_rad: f64,
+    /// The segment's points, when available: they locate grasp points and test whether an edge
+    /// runs along the segment's boundary. Without them the centroid and diameter stand in.
+    pub points_m: Option<Vec<Vector3<f64>>>,
+}
+
+impl SegmentInfo {
+    /// Builds the segment description from its points: PCA plane, centroid and the exact
+    /// diameter (O(n^2); segments are a few thousand points after downsampling).
+    pub fn from_points(points_m: Vec<Vector3<f64>>) -> Result<Self, FitError> {
+        let plane = super::geometry::fit_plane_pca(&points_m)?;
+        let mut d2_max = 0.0_f64;
+        for (i, a) in points_m.iter().enumerate() {
+            for b in &points_m[i + 1..] {
+                d2_max = d2_max.max((a - b).norm_squared());
+            }
+        }
+        Ok(Self {
+            plane_normal: plane.normal(),
+            plane_point_m: plane.centroid_m,
+            centroid_m: plane.centroid_m,
+            diameter_m: d2_max.sqrt(),
+            // A plane over a whole segment is far better determined than along its weakest
+            // direction alone; the PCA estimate is the honest figure either way.
+            plane_normal_std_rad: plane.normal_std_rad,
+            points_m: Some(points_m),
+        })
+    }
+
+    fn validate(&self) -> Result<Vector3<f64>, FitError> {
+        let n = unit_direction("segment.plane_normal", self.plane_normal)?;
+        check_point("segment.plane_point_m", &self.plane_point_m)?;
+        check_point("segment.centroid_m", &self.centroid_m)?;
+        check_positive("segment.diameter_m", self.diameter_m)?;
+        if !(self.plane_normal_std_rad.is_finite() && self.plane_normal_std_rad >= 0.0) {
+            return Err(FitError::invalid(
+                "segment.plane_normal_std_rad",
+                format!("{} must be finite and >= 0", self.plane_normal_std_rad),
+            ));
+        }
+        if let Some(points) = &self.points_m
+            && let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite()))
+        {
+            return Err(FitError::invalid("segment.points_m", format!("segment.points_m[{i}] is not finite")));
+        }
+        // Towards the camera at the origin, so that pulls and axes have a reproducible sign.
+        Ok(if n.dot(&self.centroid_m) > 0.0 { -n } else { n })
+    }
+}
+
+/// Which plane chains are projected onto for circle fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum PlaneStrategy {
+    /// Each chain's own PCA plane (the thesis).
+    Own,
+    /// The segment's plane.
+    Segment,
+    /// The better supported of the two ([`PlaneChoice::Best`]).
+    #[default]
+    Best,
+}
+
+/// Parameters of [`fit_joint_models`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelFitParams {
+    pub circle_method: CircleMethod,
+    pub plane: PlaneStrategy,
+    /// [`GivenPlane::tolerance_m`] for the segment plane.
+    pub plane_tolerance_m: f64,
+    pub lm_max_iterations: usize,
+    /// Chains with fewer points are not fitted.
+    pub min_chain_points: usize,
+    /// The thesis's filter: circle diameter at least this fraction of the selection diameter.
+    pub min_diameter_fraction: f64,
+    /// Circles larger than this fraction of the selection diameter are rejected.
+    pub max_diameter_fraction: f64,
+    /// Arcs covering less are rejected: their radius is unreliable (design note, 30 degrees).
+    pub min_arc_span_rad: f64,
+    /// Circles with a larger in-plane RMS residual are rejected.
+    pub max_circle_rms_m: f64,
+    /// Circles whose axis is farther from the segment normal are rejected.
+    pub max_axis_to_normal_rad: f64,
+    /// Scale of the axis preference term `exp(-(angle / scale)^2)`.
+    pub axis_score_scale_rad: f64,
+    /// Straightness test of lines (RMS about the line).
+    pub line_max_rms_m: f64,
+    /// Lines shorter than this fraction of the selection diameter are ignored.
+    pub min_line_length_fraction: f64,
+    /// Lines tilted more than this out of the segment plane are ignored.
+    pub max_line_out_of_plane_rad: f64,
+    /// Lines whose centroid lies farther from the segment plane are ignored.
+    pub max_line_to_plane_distance_m: f64,
+    /// Segment points within this distance of a line count as on it (boundary test).
+    pub boundary_margin_m: f64,
+    /// A line is on the boundary when at most this fraction of segment points lie beyond it.
+    pub max_boundary_outside_fraction: f64,
+    /// Without segment points: a boundary line lies at least this fraction of the diameter
+    /// from the centroid.
+    pub min_boundary_distance_fraction: f64,
+    /// Segments at least this elongated along a line (length / width) are lever bars.
+    pub lever_min_aspect: f64,
+    /// Score multipliers of the straight-edge hypotheses relative to circles (1.0).
+    pub hinge_prior: f64,
+    pub lever_prior: f64,
+    pub prismatic_prior: f64,
+    /// Circles or lines closer than these are one feature and are refitted together.
+    pub merge_angle_rad: f64,
+    pub merge_distance_m: f64,
+    pub merge_radius_fraction: f64,
+    pub max_hypotheses: usize,
+}
+
+impl Default for ModelFitParams {
+    fn default() -> Self {
+        Self {
+            circle_method: CircleMethod::HyperLm,
+            plane: PlaneStrategy::Best,
+            plane_tolerance_m: 0.002,
+            lm_max_iterations: DEFAULT_LM_MAX_ITERATIONS,
+            min_chain_points: 12,
+            min_diameter_fraction: 0.5,
+            max_diameter_fraction: 1.5,
+            min_arc_span_rad: 45_f64.to_radians(),
+            max_circle_rms_m: 0.004,
+            max_axis_to_normal_rad: 60_f64.to_radians(),
+            axis_score_scale_rad: 15_f64.to_radians(),
+            line_max_rms_m: 0.003,
+            min_line_length_fraction: 0.3,
+            max_line_out_of_plane_rad: 20_f64.to_radians(),
+            max_line_to_plane_distance_m: 0.03,
+            boundary_margin_m: 0.01,
+            max_boundary_outside_fraction: 0.1,
+            min_boundary_distance_fraction: 0.2,
+            lever_min_aspect: 2.5,
+            hinge_prior: 0.9,
+            lever_prior: 0.9,
+            prismatic_prior: 0.7,
+            merge_angle_rad: 5_f64.to_radians(),
+            merge_distance_m: 0.01,
+            merge_radius_fraction: 0.1,
+            max_hypotheses: 12,
+        }
+    }
+}
+
+impl ModelFitParams {
+    pub fn validate(&self) -> Result<(), FitError> {
+        let positive: [(&'static str, f64); 16] = [
+            ("plane_tolerance_m", self.plane_tolerance_m),
+            ("min_diameter_fraction", self.min_diameter_fraction),
+            ("max_diameter_fraction", self.max_diameter_fraction),
+            ("max_circle_rms_m", self.max_circle_rms_m),
+            ("max_axis_to_normal_rad", self.max_axis_to_normal_rad),
+            ("axis_score_scale_rad", self.axis_score_scale_rad),
+            ("line_max_rms_m", self.line_max_rms_m),
+            ("min_line_length_fraction", self.min_line_length_fraction),
+            ("max_line_out_of_plane_rad", self.max_line_out_of_plane_rad),
+            ("max_line_to_plane_distance_m", self.max_line_to_plane_distance_m),
+            ("boundary_margin_m", self.boundary_margin_m),
+            ("min_boundary_distance_fraction", self.min_boundary_distance_fraction),
+            ("lever_min_aspect", self.lever_min_aspect),
+            ("merge_angle_rad", self.merge_angle_rad),
+            ("merge_distance_m", self.merge_distance_m),
+            ("merge_radius_fraction", self.merge_radius_fraction),
+        ];
+        for (name, value) in positive {
+            check_positive(name, value)?;
+        }
+        for (name, value) in [
+            ("hinge_prior", self.hinge_prior),
+            ("lever_prior", self.lever_prior),
+            ("prismatic_prior", self.prismatic_prior),
+            ("max_boundary_outside_fraction", self.max_boundary_outside_fraction),
+        ] {
+            if !(value.is_finite() && (0.0..=1.0).contains(&value)) {
+                return Err(FitError::invalid(name, format!("{value} must lie in [0, 1]")));
+            }
+        }
+        if !(self.min_arc_span_rad.is_finite() && (0.0..=2.0 * PI).contains(&self.min_arc_span_rad)) {
+            return Err(FitError::invalid(
+                "min_arc_span_rad",
+                format!("{} must lie in [0, 2 pi]", self.min_arc_span_rad),
+            ));
+        }
+        if self.max_diameter_fraction < self.min_diameter_fraction {
+            return Err(FitError::invalid("max_diameter_fraction", "must be >= min_diameter_fraction"));
+        }
+        if self.min_chain_points < 3 {
+            return Err(FitError::invalid("min_chain_points", format!("{} must be at least 3", self.min_chain_points)));
+        }
+        if self.lm_max_iterations == 0 {
+            return Err(FitError::invalid("lm_max_iterations", "must be at least 1"));
+        }
+        if self.max_hypotheses == 0 {
+            return Err(FitError::invalid("max_hypotheses", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// The joint a hypothesis proposes (camera frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum JointKind {
+    Revolute { axis_point_m: Vector3<f64>, axis_direction: Vector3<f64> },
+    Prismatic { direction: Vector3<f64> },
+}
+
+/// One-sigma uncertainties of a hypothesis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StandardError {
+    /// Axis (revolute) or motion (prismatic) direction.
+    pub direction_rad: f64,
+    /// Axis position perpendicular to the axis (0 for prismatic joints, which have none).
+    pub position_m: f64,
+    /// Circle radius, for hypotheses from circles.
+    pub radius_m: Option<f64>,
+}
+
+/// What a hypothesis was derived from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EvidenceKind {
+    /// A circle (wheel or valve rim).
+    Circle { method: CircleMethod, plane_source: PlaneSource },
+    /// A straight boundary edge taken as a hinge (flap).
+    HingeLine,
+    /// A straight edge along an elongated segment (lever bar).
+    LeverLine,
+    /// Straight in-plane edges of a front face (drawer).
+    FrontFace,
+}
+
+/// The evidence behind a hypothesis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evidence {
+    pub kind: EvidenceKind,
+    /// Indices into the `chains` given to [`fit_joint_models`].
+    pub chain_indices: Vec<usize>,
+    pub n_points: usize,
+    /// RMS residual of the fit (in-plane for circles, perpendicular for lines).
+    pub rms_m: f64,
+    pub arc_span_rad: Option<f64>,
+    pub radius_m: Option<f64>,
+    pub line_length_m: Option<f64>,
+    /// Angle between the proposed axis or direction and the segment normal, in [0, pi/2].
+    pub axis_to_segment_normal_rad: f64,
+}
+
+/// A ranked joint hypothesis: the affordance the supervisor adjusts (thesis 3.5).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointHypothesis {
+    pub kind: JointKind,
+    pub grasp_point_m: Vector3<f64>,
+    /// Unit initial force direction at the grasp point.
+    pub force_direction: Vector3<f64>,
+    pub standard_error: StandardError,
+    /// In [0, 1]; higher is better supported.
+    pub score: f64,
+    pub evidence: Evidence,
+    pub description: String,
+}
+
+/// Why one chain yielded nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RejectReason {
+    TooShort { n_points: usize, min_points: usize },
+    CircleFitFailed(FitError),
+    CircleRmsTooLarge { rms_m: f64, max_m: f64 },
+    ArcTooShort { arc_span_rad: f64, min_rad: f64 },
+    DiameterTooSmall { diameter_m: f64, min_m: f64 },
+    DiameterTooLarge { diameter_m: f64, max_m: f64 },
+    AxisFarFromNormal { angle_rad: f64, max_rad: f64 },
+    LineFitFailed(FitError),
+    NotStraight { rms_m: f64, max_m: f64 },
+    LineTooShort { length_m: f64, min_m: f64 },
+    LineOutOfPlane { angle_rad: f64, distance_m: f64 },
+}
+
+/// A chain that produced no circle and no line candidate, with every reason.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rejection {
+    pub chain_index: usize,
+    pub reasons: Vec<RejectReason>,
+}
+
+/// Why there is no model at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum NoModelReason {
+    /// No edge chains were given.
+    NoChains,
+    /// Every chain was shorter than `min_chain_points`.
+    AllChainsTooShort,
+    /// Chains were fitted but every circle and line failed the filters (see `rejections`).
+    AllRejected,
+    /// Straight edges passed but none lies on the segment boundary or along the segment.
+    NoBoundaryLine,
+}
+
+/// The result of [`fit_joint_models`]: ranked hypotheses, or the reason there are none.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelFitResult {
+    /// Best first; empty exactly when `no_model` is set.
+    pub hypotheses: Vec<JointHypothesis>,
+    pub no_model: Option<NoModelReason>,
+    /// Chains that produced no candidate, in chain order.
+    pub rejections: Vec<Rejection>,
+}
+
+impl ModelFitResult {
+    pub fn best(&self) -> Option<&JointHypothesis> {
+        self.hypotheses.first()
+    }
+}
+
+fn angle_between_lines(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.dot(b).abs().min(1.0).acos()
+}
+
+struct CircleCandidate {
+    chains: Vec<usize>,
+    fit: Circle3Fit,
+    score: f64,
+}
+
+struct LineCandidate {
+    chains: Vec<usize>,
+    fit: LineFit,
+}
+
+struct Context<'a> {
+    params: &'a ModelFitParams,
+    segment: &'a SegmentInfo,
+    normal: Vector3<f64>,
+    plane: PlaneChoice,
+}
+
+impl Context<'_> {
+    fn fit_circle(&self, points: &[Vector3<f64>]) -> Result<Circle3Fit, RejectReason> {
+        let p = self.params;
+        let fit = fit_circle_3d_with(points, &self.plane, p.circle_method, p.lm_max_iterations)
+            .map_err(RejectReason::CircleFitFailed)?;
+        if fit.rms_m > p.max_circle_rms_m {
+            return Err(RejectReason::CircleRmsTooLarge { rms_m: fit.rms_m, max_m: p.max_circle_rms_m });
+        }
+        if fit.arc_span_rad < p.min_arc_span_rad {
+            return Err(RejectReason::ArcTooShort { arc_span_rad: fit.arc_span_rad, min_rad: p.min_arc_span_rad });
+        }
+        let diameter_m = 2.0 * fit.radius_m;
+        let (min_m, max_m) =
+            (p.min_diameter_fraction * self.segment.diameter_m, p.max_diameter_fraction * self.segment.diameter_m);
+        if diameter_m < min_m {
+            return Err(RejectReason::DiameterTooSmall { diameter_m, min_m });
+        }
+        if diameter_m > max_m {
+            return Err(RejectReason::DiameterTooLarge { diameter_m, max_m });
+        }
+        let angle_rad = angle_between_lines(&fit.normal, &self.normal);
+        if angle_rad > p.max_axis_to_normal_rad {
+            return Err(RejectReason::AxisFarFromNormal { angle_rad, max_rad: p.max_axis_to_normal_rad });
+        }
+        Ok(fit)
+    }
+
+    /// Axis preference (the thesis's tie-break made a score), arc coverage and fit quality.
+    fn circle_score(&self, fit: &Circle3Fit) -> f64 {
+        let p = self.params;
+        let angle = angle_between_lines(&fit.normal, &self.normal);
+        let alignment = (-(angle / p.axis_score_scale_rad).powi(2)).exp();
+        let coverage = 0.5 + 0.5 * (fit.arc_span_rad / PI).min(1.0);
+        let quality = (-(fit.rms_m / p.max_circle_rms_m).powi(2)).exp();
+        alignment * coverage * quality
+    }
+
+    fn fit_line(&self, points: &[Vector3<f64>]) -> Result<LineFit, RejectReason> {
+        let p = self.params;
+        let fit = fit_line_3d(points).map_err(RejectReason::LineFitFailed)?;
+        if !fit.is_straight(p.line_max_rms_m) {
+            return Err(RejectReason::NotStraight { rms_m: fit.rms_m, max_m: p.line_max_rms_m });
+        }
+        let min_m = p.min_line_length_fraction * self.segment.diameter_m;
+        if fit.length_m < min_m {
+            return Err(RejectReason::LineTooShort { length_m: fit.length_m, min_m });
+        }
+        let angle_rad = (fit.direction.dot(&self.normal).abs().min(1.0)).asin();
+        let distance_m = (fit.point_m - self.segment.plane_point_m).dot(&self.normal).abs();
+        if angle_rad > p.max_line_out_of_plane_rad || distance_m > p.max_line_to_plane_distance_m {
+            return Err(RejectReason::LineOutOfPlane { angle_rad, distance_m });
+        }
+        Ok(fit)
+    }
+
+    fn line_quality(&self, fit: &LineFit) -> f64 {
+        let p = self.params;
+        let length = (fit.length_m / (0.7 * self.segment.diameter_m)).min(1.0);
+        let straightness = (-(fit.rms_m / p.line_max_rms_m).powi(2)).exp();
+        let in_plane = 1.0 - fit.direction.dot(&self.normal).abs();
+        length * straightness * in_plane
+    }
+}
+
+fn union_points(chains: &[EdgeChain], indices: &[usize]) -> Vec<Vector3<f64>> {
+    indices.iter().flat_map(|&i| chains[i].points_m.iter().copied()).collect()
+}
+
+/// Fits ranked joint hypotheses to edge chains of the selected segment.
+///
+/// The chains are those of edges inside the supervisor's selection. See the module
+/// documentation for the rules; grasp points and force directions:
+/// - circle: the grasp point is the point of the observed arc (on the fitted circle) nearest
+///   the camera, the most reachable and least occluded rim point; the force is the rim tangent
+///   there, right-handed about the axis (the supervisor flips the sense);
+/// - hinge: the grasp point is the segment point farthest from the hinge line (middle of the far
+///   edge); without segment points, the centroid mirrored away from the hinge. The force is
+///   the tangent of the opening arc there, pointing towards the camera (pulling the flap open);
+/// - lever: the pivot is one end of the bar (the end lower in the image ranks first: levers
+///   rise from their pivot), the grasp the other end, the force the tangent about the normal;
+/// - drawer: pull along the segment normal towards the camera, grasped at the centroid.
+pub fn fit_joint_models(
+    chains: &[EdgeChain],
+    segment: &SegmentInfo,
+    params: &ModelFitParams,
+) -> Result<ModelFitResult, FitError> {
+    params.validate()?;
+    let normal = segment.validate()?;
+    let no_model = |reason, rejections| ModelFitResult { hypotheses: Vec::new(), no_model: Some(reason), rejections };
+    if chains.is_empty() {
+        return Ok(no_model(NoModelReason::NoChains, Vec::new()));
+    }
+    let given = GivenPlane {
+        normal,
+        point_m: segment.plane_point_m,
+        normal_std_rad: segment.plane_normal_std_rad,
+        tolerance_m: params.plane_tolerance_m,
+    };
+    let plane = match params.plane {
+        PlaneStrategy::Own => PlaneChoice::Own,
+        PlaneStrategy::Segment => PlaneChoice::Given(given),
+        PlaneStrategy::Best => PlaneChoice::Best(given),
+    };
+    let ctx = Context { params, segment, normal, plane };
+
+    let mut circles = Vec::new();
+    let mut lines = Vec::new();
+    let mut rejections = Vec::new();
+    let mut any_long = false;
+    for (i, chain) in chains.iter().enumerate() {
+        if chain.len() < params.min_chain_points {
+            let reason = RejectReason::TooShort { n_points: chain.len(), min_points: params.min_chain_points };
+            rejections.push(Rejection { chain_index: i, reasons: vec![reason] });
+            continue;
+        }
+        any_long = true;
+        let circle = ctx.fit_circle(&chain.points_m);
+        let line = ctx.fit_line(&chain.points_m);
+        let mut reasons = Vec::new();
+        match circle {
+            Ok(fit) => circles.push(CircleCandidate { chains: vec![i], score: ctx.circle_score(&fit), fit }),
+            Err(r) => reasons.push(r),
+        }
+        match line {
+            Ok(fit) => lines.push(LineCandidate { chains: vec![i], fit }),
+            Err(r) => reasons.push(r),
+        }
+        if reasons.len() == 2 {
+            rejections.push(Rejection { chain_index: i, reasons });
+        }
+    }
+    if !any_long {
+        return Ok(no_model(NoModelReason::AllChainsTooShort, rejections));
+    }
+    if circles.is_empty() && lines.is_empty() {
+        return Ok(no_model(NoModelReason::AllRejected, rejections));
+    }
+
+    let circles = merge_circles(&ctx, chains, circles);
+    let lines = merge_lines(&ctx, chains, lines);
+    let mut hypotheses: Vec<JointHypothesis> = circles.iter().map(|c| circle_hypothesis(&ctx, c)).collect();
+    hypotheses.extend(line_hypotheses(&ctx, &lines));
+    if hypotheses.is_empty() {
+        return Ok(no_model(NoModelReason::NoBoundaryLine, rejections));
+    }
+    // Best first; ties broken by evidence kind, then by the first chain, so runs are reproducible.
+    let kind_rank = |h: &JointHypothesis| match h.evidence.kind {
+        EvidenceKind::Circle { .. } => 0,
+        EvidenceKind::HingeLine => 1,
+        EvidenceKind::LeverLine => 2,
+        EvidenceKind::FrontFace => 3,
+    };
+    hypotheses.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(kind_rank(a).cmp(&kind_rank(b)))
+            .then(a.evidence.chain_indices.cmp(&b.evidence.chain_indices))
+    });
+    hypotheses.truncate(params.max_hypotheses);
+    Ok(ModelFitResult { hypotheses, no_model: None, rejections })
+}
+
+/// Greedy clustering, best score first: circles with the same axis line, centre and radius are
+/// one rim broken into several chains; their union is refitted and kept when it still passes
+/// the filters (a longer arc fits better), else the members stay separate.
+fn merge_circles(ctx: &Context, chains: &[EdgeChain], mut circles: Vec<CircleCandidate>) -> Vec<CircleCandidate> {
+    let p = ctx.params;
+    circles.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.chains.cmp(&b.chains)));
+    let mut used = vec![false; circles.len()];
+    let mut out = Vec::new();
+    for i in 0..circles.len() {
+        if used[i] {
+            continue;
+        }
+        used[i] = true;
+        let seed = &circles[i].fit;
+        let members: Vec<usize> = (i + 1..circles.len())
+            .filter(|&j| {
+                let f = &circles[j].fit;
+                let d = f.center_m - seed.center_m;
+                !used[j]
+                    && angle_between_lines(&f.normal, &seed.normal) <= p.merge_angle_rad
+                    && d.norm() <= p.merge_distance_m.max(0.1 * seed.radius_m)
+                    && (f.radius_m - seed.radius_m).abs() <= p.merge_radius_fraction * seed.radius_m
+            })
+            .collect();
+        if members.is_empty() {
+            out.push(CircleCandidate { chains: circles[i].chains.clone(), fit: *seed, score: circles[i].score });
+            continue;
+        }
+        let mut indices: Vec<usize> = circles[i].chains.clone();
+        for &j in &members {
+            indices.extend(circles[j].chains.iter().copied());
+        }
+        indices.sort_unstable();
+        match ctx.fit_circle(&union_points(chains, &indices)) {
+            Ok(fit) if fit.rms_m <= 1.5 * members.iter().map(|&j| circles[j].fit.rms_m).fold(seed.rms_m, f64::max) => {
+                for &j in &members {
+                    used[j] = true;
+                }
+                out.push(CircleCandidate { chains: indices, score: ctx.circle_score(&fit), fit });
+            }
+            _ => out.push(CircleCandidate { chains: circles[i].chains.clone(), fit: *seed, score: circles[i].score }),
+        }
+    }
+    out
+}
+
+/// Collinear lines (one edge broken into pieces) are refitted together when still straight.
+fn merge_lines(ctx: &Context, chains: &[EdgeChain], mut lines: Vec<LineCandidate>) -> Vec<LineCandidate> {
+    let p = ctx.params;
+    lines.sort_by(|a, b| b.fit.length_m.total_cmp(&a.fit.length_m).then(a.chains.cmp(&b.chains)));
+    let mut used = vec![false; lines.len()];
+    let mut out = Vec::new();
+    for i in 0..lines.len() {
+        if used[i] {
+            continue;
+        }
+        used[i] = true;
+        let seed = lines[i].fit;
+        let members: Vec<usize> = (i + 1..lines.len())
+            .filter(|&j| {
+                let f = &lines[j].fit;
+                !used[j]
+                    && angle_between_lines(&f.direction, &seed.direction) <= p.merge_angle_rad
+                    && seed.distance_to(&f.point_m) <= p.merge_distance_m
+            })
+            .collect();
+        let mut indices = lines[i].chains.clone();
+        for &j in &members {
+            indices.extend(lines[j].chains.iter().copied());
+        }
+        indices.sort_unstable();
+        let merged = if members.is_empty() { None } else { ctx.fit_line(&union_points(chains, &indices)).ok() };
+        match merged {
+            Some(fit) => {
+                for &j in &members {
+                    used[j] = true;
+                }
+                out.push(LineCandidate { chains: indices, fit });
+            }
+            None => out.push(LineCandidate { chains: lines[i].chains.clone(), fit: seed }),
+        }
+    }
+    out
+}
+
+fn circle_hypothesis(ctx: &Context, c: &CircleCandidate) -> JointHypothesis {
+    let fit = &c.fit;
+    // Sample the observed arc; the camera is at the origin.
+    const SAMPLES: usize = 64;
+    let mut best = (fit.arc_start_rad, f64::INFINITY);
+    for k in 0..=SAMPLES {
+        let angle = fit.arc_start_rad + fit.arc_span_rad * k as f64 / SAMPLES as f64;
+        let d = fit.point_at(angle).norm();
+        if d < best.1 {
+            best = (angle, d);
+        }
+    }
+    let grasp = fit.point_at(best.0);
+    let angle_to_normal = angle_between_lines(&fit.normal, &ctx.normal);
+    let plane = match fit.plane_source {
+        PlaneSource::Own => "own plane",
+        PlaneSource::Given => "segment plane",
+    };
+    JointHypothesis {
+        kind: JointKind::Revolute { axis_point_m: fit.center_m, axis_direction: fit.normal },
+        grasp_point_m: grasp,
+        force_direction: fit.tangent_at(best.0),
+        standard_error: StandardError {
+            direction_rad: fit.std_error.axis_rad,
+            position_m: fit.std_error.center_m,
+            radius_m: Some(fit.std_error.radius_m),
+        },
+        score: c.score,
+        evidence: Evidence {
+            kind: EvidenceKind::Circle { method: fit.method, plane_source: fit.plane_source },
+            chain_indices: c.chains.clone(),
+            n_points: fit.n_points,
+            rms_m: fit.rms_m,
+            arc_span_rad: Some(fit.arc_span_rad),
+            radius_m: Some(fit.radius_m),
+            line_length_m: None,
+            axis_to_segment_normal_rad: angle_to_normal,
+        },
+        description: format!(
+            "revolute (wheel/valve): circle r = {:.3} m over {:.0} deg, axis {:.1} deg from segment normal ({}, {})",
+            fit.radius_m,
+            fit.arc_span_rad.to_degrees(),
+            angle_to_normal.to_degrees(),
+            fit.method.name(),
+            plane
+        ),
+    }
+}
+
+/// Where the segment lies relative to a line, in the segment plane.
+struct Layout {
+    /// Unit in-plane direction perpendicular to the line, towards the segment's bulk.
+    side: Vector3<f64>,
+    /// Boundary test passed.
+    on_boundary: bool,
+    /// Farthest extent of the segment from the line, towards `side`.
+    far_offset_m: f64,
+    /// Along-line coordinate of the middle of the segment and its extent, relative to the line's
+    /// centroid.
+    along_mid_m: f64,
+    along_extent_m: f64,
+    across_extent_m: f64,
+    /// Across coordinate of the middle of the segment.
+    across_mid_m: f64,
+    /// Grasp point for a hinge.
+    hinge_grasp_m: Vector3<f64>,
+    /// `Some` when segment points measured it.
+    aspect: Option<f64>,
+}
+
+fn layout(ctx: &Context, line: &LineFit) -> Layout {
+    let p = ctx.params;
+    let d = line.direction;
+    let w0 = ctx.normal.cross(&d).normalize();
+    let offset = |q: &Vector3<f64>| ((q - line.point_m).dot(&d), (q - line.point_m).dot(&w0));
+    match &ctx.segment.points_m {
+        Some(points) if !points.is_empty() => {
+            let coords: Vec<(f64, f64)> = points.iter().map(offset).collect();
+            let pos = coords.iter().filter(|c| c.1 > p.boundary_margin_m).count();
+            let neg = coords.iter().filter(|c| c.1 < -p.boundary_margin_m).count();
+            let sign = if pos >= neg { 1.0 } else { -1.0 };
+            let outside = pos.min(neg) as f64 / coords.len() as f64;
+            let (mut t_min, mut t_max, mut s_min, mut s_max) =
+                (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+            for &(t, s) in &coords {
+                t_min = t_min.min(t);
+                t_max = t_max.max(t);
+                s_min = s_min.min(s * sign);
+                s_max = s_max.max(s * sign);
+            }
+            let along_mid_m = 0.5 * (t_min + t_max);
+            // Middle of the far edge: among the points within a margin of the farthest extent,
+            // the one nearest the middle along the line.
+            let mut grasp = (line.point_m, f64::INFINITY);
+            for (q, &(t, s)) in points.iter().zip(&coords) {
+                if s * sign >= s_max - p.boundary_margin_m && (t - along_mid_m).abs() < grasp.1 {
+                    grasp = (*q, (t - along_mid_m).abs());
+                }
+            }
+            let across = (s_max - s_min).max(1e-9);
+            Layout {
+                side: w0 * sign,
+                on_boundary: outside <= p.max_boundary_outside_fraction && s_max > p.boundary_margin_m,
+                far_offset_m: s_max,
+                along_mid_m,
+                along_extent_m: t_max - t_min,
+                across_extent_m: across,
+                across_mid_m: 0.5 * (s_min + s_max),
+                hinge_grasp_m: grasp.0,
+                aspect: Some((t_max - t_min) / across),
+            }
+        }
+        _ => {
+            let (t_c, s_c) = offset(&ctx.segment.centroid_m);
+            let sign = if s_c >= 0.0 { 1.0 } else { -1.0 };
+            let side = w0 * sign;
+            Layout {
+                side,
+                on_boundary: s_c.abs() >= p.min_boundary_distance_fraction * ctx.segment.diameter_m,
+                far_offset_m: 2.0 * s_c.abs(),
+                along_mid_m: t_c,
+                along_extent_m: line.length_m,
+                across_extent_m: 2.0 * s_c.abs(),
+                across_mid_m: s_c.abs(),
+                // The centroid mirrored away from the hinge: the middle of the far edge of a
+                // rectangle hinged along one side.
+                hinge_grasp_m: ctx.segment.centroid_m + side * s_c.abs(),
+                aspect: None,
+            }
+        }
+    }
+}
+
+fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesis> {
+    let p = ctx.params;
+    let mut out = Vec::new();
+    let mut front_chains = Vec::new();
+    let mut front_best: Option<(f64, &LineCandidate)> = None;
+    for cand in lines {
+        let line = &cand.fit;
+        let quality = ctx.line_quality(line);
+        let lay = layout(ctx, line);
+        let evidence = |kind, angle| Evidence {
+            kind,
+            chain_indices: cand.chains.clone(),
+            n_points: line.n_points,
+            rms_m: line.rms_m,
+            arc_span_rad: None,
+            radius_m: None,
+            line_length_m: Some(line.length_m),
+            axis_to_segment_normal_rad: angle,
+        };
+        // Lever: with points, an elongated segment along this line; without, an edge spanning
+        // most of the selection diameter.
+        let is_lever = match lay.aspect {
+            Some(aspect) => aspect >= p.lever_min_aspect,
+            None => line.length_m >= 0.8 * ctx.segment.diameter_m,
+        };
+        let mut supports_front = false;
+        if lay.on_boundary && lay.aspect.is_none_or(|a| a < p.lever_min_aspect) {
+            supports_front = true;
+            let axis_point = 0.5 * (line.start_m + line.end_m);
+            let grasp = lay.hinge_grasp_m;
+            let mut force = line.direction.cross(&(grasp - axis_point));
+            force = force.try_normalize(1e-12).unwrap_or(ctx.normal);
+            if force.dot(&grasp) > 0.0 {
+                force = -force;
+            }
+            out.push(JointHypothesis {
+                kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
+                grasp_point_m: grasp,
+                force_direction: force,
+                standard_error: StandardError {
+                    direction_rad: line.direction_std_rad,
+                    position_m: line.rms_m / (line.n_points as f64).sqrt(),
+                    radius_m: None,
+                },
+                score: quality * p.hinge_prior,
+                evidence: evidence(EvidenceKind::HingeLine, angle_between_lines(&line.direction, &ctx.normal)),
+                description: format!(
+                    "revolute (flap hinge): straight boundary edge {:.3} m long, grasp {:.3} m from the hinge",
+                    line.length_m, lay.far_offset_m
+                ),
+            });
+        }
+        if is_lever {
+            supports_front = true;
+            let mid = line.point_m + lay.side * lay.across_mid_m;
+            let ends = [
+                mid + line.direction * (lay.along_mid_m - 0.5 * lay.along_extent_m),
+                mid + line.direction * (lay.along_mid_m + 0.5 * lay.along_extent_m),
+            ];
+            // Camera y points down the image: the lower end is the likelier pivot.
+            let lower = if ends[0].y >= ends[1].y { 0 } else { 1 };
+            for (k, factor) in [(lower, 1.0), (1 - lower, 0.8)] {
+                let (pivot, grasp) = (ends[k], ends[1 - k]);
+                let force = ctx.normal.cross(&(grasp - pivot)).try_normalize(1e-12).unwrap_or(line.direction);
+                out.push(JointHypothesis {
+                    kind: JointKind::Revolute { axis_point_m: pivot, axis_direction: ctx.normal },
+                    grasp_point_m: grasp,
+                    force_direction: force,
+                    standard_error: StandardError {
+                        direction_rad: ctx.segment.plane_normal_std_rad,
+                        // The pivot is placed at the bar's end; across the bar it is unknown
+                        // within half the bar's width.
+                        position_m: 0.5 * lay.across_extent_m,
+                        radius_m: None,
+                    },
+                    score: quality * p.lever_prior * factor,
+                    evidence: evidence(EvidenceKind::LeverLine, 0.0),
+                    description: format!(
+                        "revolute (lever): bar {:.3} m long about the segment normal at its {} end",
+                        lay.along_extent_m,
+                        if k == lower { "lower" } else { "upper" }
+                    ),
+                });
+            }
+        }
+        if supports_front {
+            front_chains.extend(cand.chains.iter().copied());
+            if front_best.is_none_or(|(q, _)| quality > q) {
+                front_best = Some((quality, cand));
+            }
+        }
+    }
+    if let Some((quality, best)) = front_best {
+        front_chains.sort_unstable();
+        front_chains.dedup();
+        out.push(JointHypothesis {
+            kind: JointKind::Prismatic { direction: ctx.normal },
+            grasp_point_m: ctx.segment.centroid_m,
+            force_direction: ctx.normal,
+            standard_error: StandardError {
+                direction_rad: ctx.segment.plane_normal_std_rad,
+                position_m: 0.0,
+                radius_m: None,
+            },
+            score: quality * p.prismatic_prior,
+            evidence: Evidence {
+                kind: EvidenceKind::FrontFace,
+                chain_indices: front_chains,
+                n_points: best.fit.n_points,
+                rms_m: best.fit.rms_m,
+                arc_span_rad: None,
+                radius_m: None,
+                line_length_m: Some(best.fit.length_m),
+                axis_to_segment_normal_rad: 0.0,
+            },
+            description: "prismatic (drawer): pull along the segment normal, grasped at the centroid".into(),
+        });
+    }
+    out
+}

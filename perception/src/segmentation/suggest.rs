@@ -1,0 +1,563 @@
+//! Ranked segment suggestions inside a selection: planes by RANSAC, split into clusters.
+
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use surrogate_compute::ransac::refit_plane;
+use surrogate_compute::types::is_finite;
+use surrogate_compute::{Cloud, Kernels, Plane, Point3};
+
+use super::{SegmentationError, Selection, approx_diameter_m};
+
+/// Settings of [`suggest_segments`]. Distances in metres, angles in radians.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SuggestParams {
+    /// A point belongs to a plane within this distance (the Kinect's noise at 1-1.5 m is a
+    /// few millimetres, so 1 cm keeps a face whole without swallowing what stands on it).
+    pub distance_threshold_m: f32,
+    /// Plane hypotheses scored per extracted plane.
+    pub hypotheses: u32,
+    /// Seed of the hypothesis draws; plane `i` uses `seed + i`, so runs are reproducible.
+    pub seed: u64,
+    /// Planes extracted one after another, each from the points the earlier ones left.
+    pub max_planes: u32,
+    /// A point whose normal is farther than this from the plane's is not an inlier: a plane
+    /// through one face of a box then cannot take the neighbouring face (design note 3).
+    pub normal_max_angle_rad: f64,
+    /// Points within the distance threshold but failing the normal test are added back when
+    /// they lie within this many pixels of a normal-consistent inlier: window normals blur
+    /// over a few pixels at every silhouette (and all around a wheel's round rim), and those
+    /// pixels belong to the face. A box's other face stays out beyond this band.
+    pub edge_band_px: u32,
+    /// Two inliers are in one cluster when they are within `cluster_gap_px` in the pixel grid
+    /// (so a dropped pixel does not split a face) and within this 3D distance.
+    pub cluster_distance_m: f32,
+    pub cluster_gap_px: u32,
+    /// Clusters with fewer points are not suggested (and a plane with fewer inliers ends
+    /// the extraction).
+    pub min_cluster_points: u32,
+    /// Hypotheses are scored on at most this many points of what remains (a spatially
+    /// uniform subsample); inliers are then taken from all of them. Scoring is the heavy
+    /// part and the fraction of inliers is what ranks hypotheses, so a few thousand points
+    /// rank them as well as all of them.
+    pub max_scored_points: u32,
+    /// At most this many suggestions are returned.
+    pub max_suggestions: u32,
+}
+
+impl Default for SuggestParams {
+    fn default() -> Self {
+        Self {
+            distance_threshold_m: 0.01,
+            hypotheses: 256,
+            seed: 0,
+            max_planes: 8,
+            normal_max_angle_rad: 30f64.to_radians(),
+            edge_band_px: 2,
+            cluster_distance_m: 0.02,
+            cluster_gap_px: 2,
+            min_cluster_points: 50,
+            max_scored_points: 4096,
+            max_suggestions: 16,
+        }
+    }
+}
+
+impl SuggestParams {
+    pub fn validate(&self) -> Result<(), SegmentationError> {
+        let t = self.distance_threshold_m;
+        if !(t.is_finite() && t > 0.0 && t <= 1.0) {
+            return Err(SegmentationError::invalid("distance_threshold_m", format!("{t} must be in (0, 1] m")));
+        }
+        if !(1..=surrogate_compute::ransac::MAX_HYPOTHESES).contains(&self.hypotheses) {
+            return Err(SegmentationError::invalid("hypotheses", format!("{} is outside 1..=100000", self.hypotheses)));
+        }
+        if !(1..=64).contains(&self.max_planes) {
+            return Err(SegmentationError::invalid("max_planes", format!("{} is outside 1..=64", self.max_planes)));
+        }
+        let a = self.normal_max_angle_rad;
+        if !(a.is_finite() && a > 0.0 && a <= std::f64::consts::FRAC_PI_2) {
+            return Err(SegmentationError::invalid("normal_max_angle_rad", format!("{a} must be in (0, pi/2]")));
+        }
+        if self.edge_band_px > 8 {
+            return Err(SegmentationError::invalid("edge_band_px", format!("{} is outside 0..=8", self.edge_band_px)));
+        }
+        let c = self.cluster_distance_m;
+        if !(c.is_finite() && c > 0.0 && c <= 1.0) {
+            return Err(SegmentationError::invalid("cluster_distance_m", format!("{c} must be in (0, 1] m")));
+        }
+        if !(1..=8).contains(&self.cluster_gap_px) {
+            return Err(SegmentationError::invalid(
+                "cluster_gap_px",
+                format!("{} is outside 1..=8", self.cluster_gap_px),
+            ));
+        }
+        if self.min_cluster_points < 3 {
+            return Err(SegmentationError::invalid("min_cluster_points", "needs at least 3"));
+        }
+        if self.max_scored_points < 64 {
+            return Err(SegmentationError::invalid("max_scored_points", "needs at least 64"));
+        }
+        if self.max_suggestions == 0 {
+            return Err(SegmentationError::invalid("max_suggestions", "needs at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// One suggested segment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Suggestion {
+    /// 0 for the best.
+    pub rank: usize,
+    /// Indices into the frame's organised cloud, ascending.
+    pub indices: Vec<u32>,
+    /// Least-squares plane of the cluster, normal towards the sensor (`d >= 0`).
+    pub plane: Plane,
+    /// Ranking score in [0, 1]; see [`suggest_segments`].
+    pub score: f64,
+    /// Mean of the cluster's points, sensor optical frame.
+    pub centroid_m: [f64; 3],
+    /// Largest distance between two of its points (approximate, see [`Selection::diameter_m`]).
+    pub diameter_m: f64,
+    /// RMS distance of its points to `plane`.
+    pub rms_m: f64,
+    /// Mean |cos| of the angle between its points' normals and the plane's normal (1 = flat).
+    pub normal_consistency: f64,
+    /// Fraction of the cluster's outline that is the selection's border: near 1 for a
+    /// background plane cut by the rectangle, 0 for a part wholly inside it.
+    pub border_fraction: f64,
+    /// Distance of its pixel centroid from the selection's, over the selection's RMS pixel
+    /// radius.
+    pub center_offset: f64,
+}
+
+/// Steps through suggestions; `next` and `previous` wrap around (the supervisor toggles
+/// with one key and comes back to the best).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SuggestionCursor {
+    suggestions: Vec<Suggestion>,
+    current: usize,
+}
+
+impl SuggestionCursor {
+    /// Starts at the best suggestion.
+    pub fn new(suggestions: Vec<Suggestion>) -> Self {
+        Self { suggestions, current: 0 }
+    }
+
+    pub fn current(&self) -> Option<&Suggestion> {
+        self.suggestions.get(self.current)
+    }
+
+    pub fn index(&self) -> usize {
+        self.current
+    }
+
+    #[allow(clippy::should_implement_trait, reason = "a cursor that wraps around, not an iterator")]
+    pub fn next(&mut self) -> Option<&Suggestion> {
+        if !self.suggestions.is_empty() {
+            self.current = (self.current + 1) % self.suggestions.len();
+        }
+        self.current()
+    }
+
+    pub fn previous(&mut self) -> Option<&Suggestion> {
+        if !self.suggestions.is_empty() {
+            self.current = (self.current + self.suggestions.len() - 1) % self.suggestions.len();
+        }
+        self.current()
+    }
+
+    pub fn suggestions(&self) -> &[Suggestion] {
+        &self.suggestions
+    }
+
+    pub fn len(&self) -> usize {
+        self.suggestions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.suggestions.is_empty()
+    }
+}
+
+/// Segment suggestions inside `selection`, best first.
+///
+/// `cloud` is the frozen organised frame in its sensor's optical frame and `normals` its
+/// window normals (`Kernels::normals_organized`), NaN where unknown.
+///
+/// 1. Up to `max_planes` planes are extracted one after another from the selected points
+///    the earlier planes left. Each hypothesis is the tangent plane at a random point (its
+///    window normal): it hits a face with the probability of the face's share, not the cube
+///    of it as three-point draws do, so small parts are found among large backgrounds. The
+///    engine scores all hypotheses on a subsample; the best few are re-scored with the
+///    normal test, the winner is refit by least squares and its inliers gathered from all
+///    remaining points (distance and normal tests, plus the edge band).
+/// 2. Each plane's inliers are split into connected clusters on the pixel grid.
+/// 3. Each cluster scores `share * (1 - border_fraction)^2 * exp(-center_offset^2 / 2)`:
+///    `share` is its fraction of the selected points (the supervisor framed the part, so it
+///    fills much of the rectangle), `border_fraction` penalises what the rectangle cuts
+///    (the table or the panel behind the part runs on beyond it) and `center_offset` favours
+///    what the rectangle is centred on.
+///
+/// An empty selection is an error naming `selection`; a selection with no plane of
+/// `min_cluster_points` points gives an empty list.
+pub fn suggest_segments(
+    k: &dyn Kernels,
+    cloud: &Cloud,
+    normals: &[Point3],
+    selection: &Selection,
+    params: &SuggestParams,
+) -> Result<Vec<Suggestion>, SegmentationError> {
+    params.validate()?;
+    selection.check_cloud(cloud)?;
+    if normals.len() != cloud.len() {
+        return Err(SegmentationError::invalid(
+            "normals",
+            format!("{} normals for {} points", normals.len(), cloud.len()),
+        ));
+    }
+    if selection.is_empty() {
+        return Err(SegmentationError::invalid("selection", "nothing is selected"));
+    }
+    surrogate_compute::types::validate_points(&cloud.points, "cloud", true)?;
+    let grid = Grid { width: cloud.width as usize, height: cloud.height as usize };
+    let points = &cloud.points;
+    let selected: Vec<u32> = selection.indices().into_iter().filter(|&i| is_finite(&points[i as usize])).collect();
+    if selected.is_empty() {
+        return Err(SegmentationError::invalid("selection", "no selected point has depth"));
+    }
+    let sel_stats = SelectionStats::new(&grid, points, selection, &selected);
+
+    let cos_max = params.normal_max_angle_rad.cos();
+    let thr = params.distance_threshold_m as f64;
+    // Per pixel: 0 free, 1 taken by an earlier plane, 2 taken by the current plane.
+    let mut state = vec![0u8; grid.len()];
+    let mut clusters: Vec<Vec<u32>> = Vec::new();
+    for plane_i in 0..params.max_planes {
+        let pool: Vec<u32> = selected.iter().copied().filter(|&i| state[i as usize] == 0).collect();
+        if pool.len() < params.min_cluster_points as usize {
+            break;
+        }
+        let mut rng = Pcg64::seed_from_u64(params.seed.wrapping_add(plane_i as u64));
+        let Some(plane) = best_plane(k, points, normals, &pool, params, cos_max, &mut rng)? else {
+            break;
+        };
+        let inliers = gather_inliers(&grid, points, normals, &pool, &plane, thr, cos_max, params, &state);
+        let Some(refit) = refit_plane(points, &inliers) else {
+            break;
+        };
+        let inliers = gather_inliers(&grid, points, normals, &pool, &refit, thr, cos_max, params, &state);
+        if inliers.len() < params.min_cluster_points as usize {
+            break;
+        }
+        for &i in &inliers {
+            state[i as usize] = 2;
+        }
+        for c in connected_clusters(&grid, points, &inliers, &state, params) {
+            if c.len() >= params.min_cluster_points as usize {
+                clusters.push(c);
+            }
+        }
+        for &i in &inliers {
+            state[i as usize] = 1;
+        }
+    }
+
+    let mut out: Vec<Suggestion> =
+        clusters.into_iter().filter_map(|c| describe(&grid, points, normals, selection, &sel_stats, c)).collect();
+    out.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.indices[0].cmp(&b.indices[0])));
+    out.truncate(params.max_suggestions as usize);
+    for (rank, s) in out.iter_mut().enumerate() {
+        s.rank = rank;
+    }
+    Ok(out)
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    width: usize,
+    height: usize,
+}
+
+impl Grid {
+    fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    fn uv(&self, i: u32) -> (usize, usize) {
+        (i as usize % self.width, i as usize / self.width)
+    }
+
+    /// Indices of the pixels within `r` of pixel `i` (Chebyshev distance), itself excluded.
+    fn window(&self, i: u32, r: usize) -> impl Iterator<Item = u32> + '_ {
+        let (u, v) = self.uv(i);
+        let (u0, u1) = (u.saturating_sub(r), (u + r).min(self.width - 1));
+        let (v0, v1) = (v.saturating_sub(r), (v + r).min(self.height - 1));
+        (v0..=v1).flat_map(move |vv| (u0..=u1).map(move |uu| (vv * self.width + uu) as u32)).filter(move |&j| j != i)
+    }
+
+    /// The 4-neighbours of pixel `i`; `None` stands for "off the image".
+    fn neighbours4(&self, i: u32) -> [Option<u32>; 4] {
+        let (u, v) = self.uv(i);
+        let w = self.width as u32;
+        [
+            (u > 0).then(|| i - 1),
+            (u + 1 < self.width).then(|| i + 1),
+            (v > 0).then(|| i - w),
+            (v + 1 < self.height).then(|| i + w),
+        ]
+    }
+}
+
+fn dist2(a: &Point3, b: &Point3) -> f32 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
+}
+
+fn normal_cos(n: &Point3, plane: &Plane) -> f64 {
+    (n[0] as f64 * plane.normal[0] + n[1] as f64 * plane.normal[1] + n[2] as f64 * plane.normal[2]).abs()
+}
+
+/// The tangent-plane hypothesis with the most normal-consistent inliers on a subsample.
+fn best_plane(
+    k: &dyn Kernels,
+    points: &[Point3],
+    normals: &[Point3],
+    pool: &[u32],
+    params: &SuggestParams,
+    cos_max: f64,
+    rng: &mut Pcg64,
+) -> Result<Option<Plane>, SegmentationError> {
+    // Normals are unit where known; the length test also keeps a corrupt zero normal from
+    // becoming a NaN hypothesis.
+    let with_normal: Vec<u32> = pool
+        .iter()
+        .copied()
+        .filter(|&i| {
+            let n = &normals[i as usize];
+            is_finite(n) && n[0] * n[0] + n[1] * n[1] + n[2] * n[2] > 0.25
+        })
+        .collect();
+    if with_normal.len() < 3 {
+        return Ok(None);
+    }
+    // Strided in row-major order: spatially uniform and deterministic.
+    let m = (params.max_scored_points as usize).min(pool.len());
+    let sample: Vec<Point3> = (0..m).map(|j| points[pool[j * pool.len() / m] as usize]).collect();
+    let sample_normals: Vec<Point3> = (0..m).map(|j| normals[pool[j * pool.len() / m] as usize]).collect();
+    let hyps: Vec<[f32; 4]> = (0..params.hypotheses)
+        .map(|_| {
+            let i = with_normal[rng.random_range(0..with_normal.len())] as usize;
+            let (p, n) = (points[i], normals[i]);
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            let n = [n[0] / len, n[1] / len, n[2] / len];
+            [n[0], n[1], n[2], -(n[0] * p[0] + n[1] * p[1] + n[2] * p[2])]
+        })
+        .collect();
+    let counts = k.score_planes(&sample, &hyps, params.distance_threshold_m)?;
+    // The kernel counts by distance only; of its best few, keep the one whose inliers also
+    // agree in normal, so a plane grazing two faces of a box loses to either face.
+    let mut order: Vec<usize> = (0..hyps.len()).collect();
+    order.sort_by(|&a, &b| counts[b].cmp(&counts[a]).then(a.cmp(&b)));
+    let thr = params.distance_threshold_m as f64;
+    let mut best: Option<(usize, Plane)> = None;
+    for &h in order.iter().take(8) {
+        let hp = hyps[h];
+        let plane = Plane { normal: [hp[0] as f64, hp[1] as f64, hp[2] as f64], d: hp[3] as f64 };
+        let n = sample
+            .iter()
+            .zip(&sample_normals)
+            .filter(|(p, nr)| plane.distance(p).abs() <= thr && is_finite(nr) && normal_cos(nr, &plane) >= cos_max)
+            .count();
+        if best.as_ref().is_none_or(|b| n > b.0) {
+            best = Some((n, plane));
+        }
+    }
+    Ok(best.filter(|b| b.0 >= 3).map(|b| b.1))
+}
+
+/// Free pool points on `plane`: within the distance threshold with a consistent normal, plus
+/// the edge band (within the distance threshold, next to a consistent one in the grid and
+/// in 3D).
+#[allow(clippy::too_many_arguments)]
+fn gather_inliers(
+    grid: &Grid,
+    points: &[Point3],
+    normals: &[Point3],
+    pool: &[u32],
+    plane: &Plane,
+    thr: f64,
+    cos_max: f64,
+    params: &SuggestParams,
+    state: &[u8],
+) -> Vec<u32> {
+    let mut core = vec![false; grid.len()];
+    let mut near: Vec<u32> = Vec::new();
+    let mut out = Vec::new();
+    for &i in pool {
+        let p = &points[i as usize];
+        if state[i as usize] != 0 || plane.distance(p).abs() > thr {
+            continue;
+        }
+        let n = &normals[i as usize];
+        if is_finite(n) && normal_cos(n, plane) >= cos_max {
+            core[i as usize] = true;
+            out.push(i);
+        } else {
+            near.push(i);
+        }
+    }
+    let band = params.edge_band_px as usize;
+    if band > 0 {
+        let d2 = params.cluster_distance_m * params.cluster_distance_m;
+        for i in near {
+            let p = &points[i as usize];
+            if grid.window(i, band).any(|j| core[j as usize] && dist2(p, &points[j as usize]) <= d2) {
+                out.push(i);
+            }
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
+/// Connected components of the current plane's inliers (`state == 2`) on the pixel grid.
+fn connected_clusters(
+    grid: &Grid,
+    points: &[Point3],
+    inliers: &[u32],
+    state: &[u8],
+    params: &SuggestParams,
+) -> Vec<Vec<u32>> {
+    let mut label = vec![u32::MAX; grid.len()];
+    let d2 = params.cluster_distance_m * params.cluster_distance_m;
+    let r = params.cluster_gap_px as usize;
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for &seed in inliers {
+        if label[seed as usize] != u32::MAX {
+            continue;
+        }
+        let id = out.len() as u32;
+        label[seed as usize] = id;
+        stack.push(seed);
+        let mut members = Vec::new();
+        while let Some(i) = stack.pop() {
+            members.push(i);
+            let p = &points[i as usize];
+            for j in grid.window(i, r) {
+                let ju = j as usize;
+                if state[ju] == 2 && label[ju] == u32::MAX && dist2(p, &points[ju]) <= d2 {
+                    label[ju] = id;
+                    stack.push(j);
+                }
+            }
+        }
+        members.sort_unstable();
+        out.push(members);
+    }
+    out
+}
+
+/// What the score needs of the selection: its border and its pixel centre and spread.
+#[derive(Debug)]
+struct SelectionStats {
+    /// Selected pixels next to a pixel with depth that is not selected, or to the image edge.
+    border: Vec<bool>,
+    center_px: (f64, f64),
+    rms_radius_px: f64,
+    count: usize,
+}
+
+impl SelectionStats {
+    fn new(grid: &Grid, points: &[Point3], selection: &Selection, selected: &[u32]) -> Self {
+        let mask = selection.mask();
+        let mut border = vec![false; grid.len()];
+        let (mut su, mut sv) = (0.0, 0.0);
+        for &i in selected {
+            let (u, v) = grid.uv(i);
+            su += u as f64;
+            sv += v as f64;
+            // A neighbour without depth says nothing about where the rectangle ends.
+            border[i as usize] = grid
+                .neighbours4(i)
+                .iter()
+                .any(|n| n.is_none_or(|j| !mask[j as usize] && is_finite(&points[j as usize])));
+        }
+        let n = selected.len() as f64;
+        let center_px = (su / n, sv / n);
+        let var = selected
+            .iter()
+            .map(|&i| {
+                let (u, v) = grid.uv(i);
+                (u as f64 - center_px.0).powi(2) + (v as f64 - center_px.1).powi(2)
+            })
+            .sum::<f64>()
+            / n;
+        Self { border, center_px, rms_radius_px: var.sqrt().max(1.0), count: selected.len() }
+    }
+}
+
+fn describe(
+    grid: &Grid,
+    points: &[Point3],
+    normals: &[Point3],
+    selection: &Selection,
+    stats: &SelectionStats,
+    indices: Vec<u32>,
+) -> Option<Suggestion> {
+    let plane = refit_plane(points, &indices)?;
+    let n = indices.len() as f64;
+    let mut in_cluster = vec![false; grid.len()];
+    for &i in &indices {
+        in_cluster[i as usize] = true;
+    }
+    let (mut centroid, mut su, mut sv, mut ss, mut cos_sum, mut cos_n) = ([0.0f64; 3], 0.0, 0.0, 0.0, 0.0, 0usize);
+    let (mut outline, mut cut) = (0usize, 0usize);
+    for &i in &indices {
+        let p = &points[i as usize];
+        for c in 0..3 {
+            centroid[c] += p[c] as f64;
+        }
+        let (u, v) = grid.uv(i);
+        su += u as f64;
+        sv += v as f64;
+        ss += plane.distance(p).powi(2);
+        let nr = &normals[i as usize];
+        if is_finite(nr) {
+            cos_sum += normal_cos(nr, &plane);
+            cos_n += 1;
+        }
+        // The outline: cluster pixels next to a pixel with depth outside the cluster (or the
+        // image edge). Of those, the ones on the selection's border are where the rectangle
+        // cuts the cluster.
+        let on_outline = grid
+            .neighbours4(i)
+            .iter()
+            .any(|nb| nb.is_none_or(|j| !in_cluster[j as usize] && is_finite(&points[j as usize])));
+        if on_outline {
+            outline += 1;
+            if stats.border[i as usize] && selection.contains(i) {
+                cut += 1;
+            }
+        }
+    }
+    let centroid_m = centroid.map(|c| c / n);
+    let border_fraction = if outline == 0 { 0.0 } else { cut as f64 / outline as f64 };
+    let (du, dv) = (su / n - stats.center_px.0, sv / n - stats.center_px.1);
+    let center_offset = (du * du + dv * dv).sqrt() / stats.rms_radius_px;
+    let share = n / stats.count as f64;
+    let score = share * (1.0 - border_fraction).powi(2) * (-0.5 * center_offset * center_offset).exp();
+    Some(Suggestion {
+        rank: 0,
+        diameter_m: approx_diameter_m(points, indices.iter().copied()),
+        indices,
+        plane,
+        score,
+        centroid_m,
+        rms_m: (ss / n).sqrt(),
+        normal_consistency: if cos_n == 0 { 0.0 } else { cos_sum / cos_n as f64 },
+        border_fraction,
+        center_offset,
+    })
+}

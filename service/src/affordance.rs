@@ -1,0 +1,631 @@
+//! The supervisor's selections and what is computed on them: segment
+//! suggestions, joint hypotheses and tracks (PerceptionService's Select,
+//! SuggestSegments, StepSuggestion, FitJointModel, TrackSegment).
+//!
+//! A selection freezes one frame of the frame store (kept alive by its
+//! `Arc` even after it leaves the ring) together with its organised cloud
+//! and, once needed, its normals. The service keeps the most recent
+//! [`MAX_SELECTIONS`]; older ones are evicted and answer NOT_FOUND.
+
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use surrogate_compute::{Cloud, Intrinsics, Point3};
+use surrogate_perception::segmentation::{Selection, SuggestionCursor};
+
+use crate::error::ServiceError;
+use crate::frames::Frame;
+
+/// Selections kept at once: a few supervisors each with a handful of
+/// selections; each holds a frame (~2.7 MB) and its cloud (3.7 MB).
+pub const MAX_SELECTIONS: usize = 32;
+
+/// One selection and what was computed on it.
+#[derive(Debug)]
+pub struct SelectionSession {
+    pub frame: Arc<Frame>,
+    pub intrinsics: Intrinsics,
+    pub cloud: Arc<Cloud>,
+    pub normals: Option<Arc<Vec<Point3>>>,
+    pub selection: Selection,
+    pub suggestions: Option<SuggestionCursor>,
+}
+
+#[derive(Debug, Default)]
+struct Inner {
+    next_id: u64,
+    map: HashMap<u64, Arc<Mutex<SelectionSession>>>,
+    /// Ids from least to most recently created.
+    order: VecDeque<u64>,
+}
+
+/// All selections; share as `Arc<Sessions>`.
+#[derive(Debug, Default)]
+pub struct Sessions {
+    inner: Mutex<Inner>,
+}
+
+/// Lock a session; a poisoned lock only means a panic in another call, and
+/// the session's fields are replaced whole, never left half-written.
+pub fn lock(session: &Mutex<SelectionSession>) -> MutexGuard<'_, SelectionSession> {
+    session.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Sessions {
+    fn inner(&self) -> MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Keep a new session; returns its id (from 1), evicting the oldest.
+    pub fn insert(&self, session: SelectionSession) -> (u64, Arc<Mutex<SelectionSession>>) {
+        let mut inner = self.inner();
+        inner.next_id += 1;
+        let id = inner.next_id;
+        let session = Arc::new(Mutex::new(session));
+        inner.map.insert(id, Arc::clone(&session));
+        inner.order.push_back(id);
+        while inner.order.len() > MAX_SELECTIONS {
+            if let Some(old) = inner.order.pop_front() {
+                inner.map.remove(&old);
+            }
+        }
+        (id, session)
+    }
+
+    pub fn get(&self, id: u64) -> Result<Arc<Mutex<SelectionSession>>, ServiceError> {
+        if id == 0 {
+            return Err(ServiceError::invalid("selection_id", "is required (Select returns one)"));
+        }
+        self.inner().map.get(&id).cloned().ok_or_else(|| {
+            ServiceError::NotFound(format!(
+                "selection_id: selection {id} does not exist or was evicted (the service keeps the last {MAX_SELECTIONS})"
+            ))
+        })
+    }
+}
+
+use std::time::Instant;
+
+use surrogate_compute::Kernels as _;
+use surrogate_compute::normals::NormalParams;
+use surrogate_perception::segmentation::{
+    self as seg, PixelRect, SegmentationError, SelectOp as SegOp, SuggestParams, Suggestion, ViewCamera,
+};
+use surrogate_proto::convert;
+use surrogate_proto::v1::{
+    SegmentSuggestion, SelectOp, SelectRequest, SelectResponse, StepSuggestionRequest, StepSuggestionResponse,
+    SuggestSegmentsRequest, SuggestSegmentsResponse, Vector3,
+};
+use tonic::Status;
+
+use crate::frames::Payload;
+use crate::perception::PerceptionApi;
+
+/// A segmentation error as a service error (the field keeps its name).
+fn seg_error(e: SegmentationError) -> ServiceError {
+    match e {
+        SegmentationError::InvalidInput { field, reason } => ServiceError::invalid(field, reason),
+        SegmentationError::Compute(c) => ServiceError::Compute(c),
+        other => ServiceError::Task(other.to_string()),
+    }
+}
+
+fn vector3(v: [f64; 3]) -> Vector3 {
+    Vector3 { x: v[0], y: v[1], z: v[2] }
+}
+
+pub(crate) fn encode_suggestion(s: &Suggestion) -> SegmentSuggestion {
+    SegmentSuggestion {
+        rank: s.rank as u32,
+        indices: s.indices.clone(),
+        plane_normal_in_camera: Some(vector3(s.plane.normal)),
+        plane_d_m: s.plane.d,
+        score: s.score,
+        centroid_in_camera: Some(vector3(s.centroid_m)),
+        diameter_m: s.diameter_m,
+    }
+}
+
+/// Select: start a selection on a frozen frame, or change one.
+pub async fn select(api: &PerceptionApi, req: SelectRequest) -> Result<SelectResponse, Status> {
+    let op = match SelectOp::try_from(req.op) {
+        Ok(SelectOp::Add) => SegOp::Add,
+        Ok(SelectOp::Intersect) => SegOp::Intersect,
+        Ok(SelectOp::Remove) => SegOp::Remove,
+        Ok(SelectOp::Clear) => SegOp::Clear,
+        Ok(SelectOp::Unspecified) | Err(_) => {
+            return Err(ServiceError::invalid("op", "must be ADD, INTERSECT, REMOVE or CLEAR").into());
+        }
+    };
+    let rect = match (&req.rect, op) {
+        (Some(r), _) => PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max },
+        (None, SegOp::Clear) => PixelRect { u_min: 0.0, v_min: 0.0, u_max: 1.0, v_max: 1.0 },
+        (None, _) => return Err(ServiceError::missing("rect").into()),
+    };
+    rect.validate().map_err(seg_error)?;
+    let view_msg = req.view.clone();
+    let (id, session) = if req.selection_id == 0 {
+        let store = api.frames()?;
+        let frame = store.get(req.frame_id).map_err(|e| {
+            if e.latest == 0 {
+                ServiceError::NotFound(format!("frame_id: no frame has arrived yet from source {:?}", store.source()))
+            } else {
+                ServiceError::NotFound(format!("frame_id: {e}"))
+            }
+        })?;
+        let Payload::Rgbd { intrinsics, depth, .. } = &frame.payload else {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "frame {} is a point cloud without a camera model; selections need depth frames",
+                frame.id
+            ))
+            .into());
+        };
+        let (intrinsics, depth) = (*intrinsics, depth.clone());
+        let cloud = api.blocking(move |engine| Ok(engine.unproject(&depth, &intrinsics)?)).await?;
+        let session = SelectionSession {
+            frame: Arc::clone(&frame),
+            intrinsics,
+            selection: Selection::for_cloud(&cloud),
+            cloud: Arc::new(cloud),
+            normals: None,
+            suggestions: None,
+        };
+        api.sessions().insert(session)
+    } else {
+        (req.selection_id, api.sessions().get(req.selection_id)?)
+    };
+    let view = {
+        let s = lock(&session);
+        match &view_msg {
+            None => ViewCamera::sensor(s.intrinsics),
+            Some(v) => ViewCamera {
+                intrinsics: match &v.camera_info {
+                    Some(info) => convert::decode_intrinsics(info, "view.camera_info").map_err(ServiceError::from)?,
+                    None => s.intrinsics,
+                },
+                view_from_cloud: match &v.view_from_camera {
+                    Some(t) => convert::decode_transform(t, "view.view_from_camera").map_err(ServiceError::from)?,
+                    None => nalgebra::Isometry3::identity(),
+                },
+            },
+        }
+    };
+    let s2 = Arc::clone(&session);
+    let (frame_id, selected, diameter_m) = api
+        .blocking(move |_engine| {
+            let mut s = lock(&s2);
+            let cloud = Arc::clone(&s.cloud);
+            s.selection.apply(op, &rect, &view, &cloud).map_err(seg_error)?;
+            // Suggestions belong to the old selection.
+            s.suggestions = None;
+            let diameter =
+                if s.selection.is_empty() { 0.0 } else { s.selection.diameter_m(&cloud).map_err(seg_error)? };
+            Ok((s.frame.id, s.selection.len() as u64, diameter))
+        })
+        .await?;
+    Ok(SelectResponse { selection_id: id, frame_id, selected_points: selected, diameter_m })
+}
+
+/// SuggestSegments on a selection (normals computed once per selection).
+pub async fn suggest_segments(
+    api: &PerceptionApi,
+    req: SuggestSegmentsRequest,
+) -> Result<SuggestSegmentsResponse, Status> {
+    let session = api.sessions().get(req.selection_id)?;
+    let mut params = SuggestParams { seed: req.seed, ..SuggestParams::default() };
+    if req.distance_threshold_m != 0.0 {
+        params.distance_threshold_m = req.distance_threshold_m;
+    }
+    if req.hypotheses != 0 {
+        params.hypotheses = req.hypotheses;
+    }
+    params.validate().map_err(seg_error)?;
+    let started = Instant::now();
+    let id = req.selection_id;
+    api.blocking(move |engine| {
+        let mut s = lock(&session);
+        if s.selection.is_empty() {
+            return Err(ServiceError::invalid(
+                "selection_id",
+                format!("selection {id} is empty: add a rectangle first"),
+            ));
+        }
+        let normals = match &s.normals {
+            Some(n) => Arc::clone(n),
+            None => {
+                let n = Arc::new(engine.normals_organized(&s.cloud, &NormalParams::default())?);
+                s.normals = Some(Arc::clone(&n));
+                n
+            }
+        };
+        let suggestions =
+            seg::suggest_segments(&engine, &s.cloud, &normals, &s.selection, &params).map_err(seg_error)?;
+        let encoded = suggestions.iter().map(encode_suggestion).collect();
+        s.suggestions = Some(SuggestionCursor::new(suggestions));
+        Ok(SuggestSegmentsResponse {
+            selection_id: id,
+            frame_id: s.frame.id,
+            suggestions: encoded,
+            current: 0,
+            backend: engine.active_kind().to_string(),
+            elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
+        })
+    })
+    .await
+}
+
+/// StepSuggestion: next or previous suggestion (wrapping around).
+pub fn step_suggestion(
+    api: &PerceptionApi,
+    req: StepSuggestionRequest,
+) -> Result<StepSuggestionResponse, ServiceError> {
+    let session = api.sessions().get(req.selection_id)?;
+    let mut s = lock(&session);
+    let Some(cursor) = s.suggestions.as_mut() else {
+        return Err(ServiceError::FailedPrecondition(format!(
+            "selection {} has no suggestions yet: call SuggestSegments first",
+            req.selection_id
+        )));
+    };
+    let suggestion = match req.step {
+        1 => cursor.next().cloned(),
+        -1 => cursor.previous().cloned(),
+        other => return Err(ServiceError::invalid("step", format!("{other} must be +1 (next) or -1 (previous)"))),
+    };
+    let Some(suggestion) = suggestion else {
+        return Err(ServiceError::FailedPrecondition(format!(
+            "selection {} has no suggestions (SuggestSegments found none)",
+            req.selection_id
+        )));
+    };
+    Ok(StepSuggestionResponse {
+        suggestion: Some(encode_suggestion(&suggestion)),
+        current: cursor.index() as u32,
+        count: cursor.len() as u32,
+    })
+}
+
+use std::pin::Pin;
+
+use nalgebra::{Point3 as NPoint3, Unit, Vector3 as NVector3};
+use surrogate_imgproc::{CannyParams, canny_rgb8};
+use surrogate_perception::articulation::{self, ArticulationParams, JointClass as AClass, PoseSample};
+use surrogate_perception::fitting::{
+    self, CircleMethod as FMethod, EdgePixel, JointKind as FKind, LinkParams, ModelFitParams, SegmentInfo,
+};
+use surrogate_perception::tracking::{TrackState as TState, Tracker, TrackerParams};
+use surrogate_proto::v1::{
+    CircleMethod, FitJointModelRequest, FitJointModelResponse, JointClass, JointEstimate, JointHypothesis, JointKind,
+    TrackSegmentRequest, TrackState, TrackUpdate,
+};
+use tokio::sync::{broadcast, mpsc};
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+
+/// Edge pixels this far outside the segment still count: Canny puts a
+/// part's outline on either side of its boundary.
+const EDGE_MARGIN_PX: i64 = 3;
+
+fn nv(v: &NVector3<f64>) -> Vector3 {
+    Vector3 { x: v.x, y: v.y, z: v.z }
+}
+
+/// The segment's pixel indices: the current suggestion's, or the selection's.
+fn segment_indices(s: &SelectionSession, use_selection: bool, id: u64) -> Result<Vec<u32>, ServiceError> {
+    if use_selection {
+        if s.selection.is_empty() {
+            return Err(ServiceError::invalid("selection_id", format!("selection {id} is empty")));
+        }
+        return Ok(s.selection.indices());
+    }
+    match s.suggestions.as_ref().and_then(|c| c.current()) {
+        Some(sugg) => Ok(sugg.indices.clone()),
+        None => Err(ServiceError::FailedPrecondition(format!(
+            "selection {id} has no current suggestion: call SuggestSegments (or set use_selection)"
+        ))),
+    }
+}
+
+/// FitJointModel: Canny edges near the segment, lifted into 3D, chained and fitted.
+pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> Result<FitJointModelResponse, Status> {
+    let session = api.sessions().get(req.selection_id)?;
+    let method = match CircleMethod::try_from(req.circle_method) {
+        Ok(CircleMethod::Unspecified | CircleMethod::Hyper) => FMethod::HyperLm,
+        Ok(CircleMethod::Taubin) => FMethod::TaubinLm,
+        Ok(CircleMethod::ModifiedLeastSquares) => FMethod::ModifiedLeastSquares,
+        Err(_) => {
+            return Err(ServiceError::invalid("circle_method", format!("unknown value {}", req.circle_method)).into());
+        }
+    };
+    let id = req.selection_id;
+    let started = Instant::now();
+    api.blocking(move |engine| {
+        let s = lock(&session);
+        let indices = segment_indices(&s, req.use_selection, id)?;
+        let Payload::Rgbd { depth, rgb, .. } = &s.frame.payload else {
+            return Err(ServiceError::FailedPrecondition("the selection's frame has no depth image".into()));
+        };
+        let Some(rgb) = rgb else {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "frame {} has no colour image: joint models are fitted from colour edges",
+                s.frame.id
+            )));
+        };
+        let (w, h) = (depth.width as i64, depth.height as i64);
+        let mask = canny_rgb8(rgb, depth.width, depth.height, &CannyParams::default())
+            .map_err(|e| ServiceError::Task(e.to_string()))?;
+        // Edges within EDGE_MARGIN_PX of the segment.
+        let mut near = vec![false; (w * h) as usize];
+        for &i in &indices {
+            let (u, v) = ((i as i64) % w, (i as i64) / w);
+            for dv in -EDGE_MARGIN_PX..=EDGE_MARGIN_PX {
+                for du in -EDGE_MARGIN_PX..=EDGE_MARGIN_PX {
+                    let (uu, vv) = (u + du, v + dv);
+                    if uu >= 0 && vv >= 0 && uu < w && vv < h {
+                        near[(vv * w + uu) as usize] = true;
+                    }
+                }
+            }
+        }
+        let mut masked = mask.clone();
+        for (m, n) in masked.data.iter_mut().zip(&near) {
+            if !n {
+                *m = 0;
+            }
+        }
+        let edge_points = engine.project_edges(&masked, depth, &s.intrinsics)?;
+        // An edge on a silhouette belongs to the nearer surface, but its own
+        // pixel may hold the background's depth: take the nearest point in a
+        // small window, so a rim's edge is not split between rim and wall.
+        let edges: Vec<EdgePixel> = edge_points
+            .iter()
+            .map(|e| EdgePixel { u: e.u, v: e.v, point_in_camera_m: nearest_in_window(&s.cloud, e.u, e.v) })
+            .collect();
+        let chains = fitting::link_edge_chains(&edges, depth.width, depth.height, &LinkParams::default())
+            .map_err(|e| ServiceError::invalid(e.parameter(), e.to_string()))?;
+        let points: Vec<NVector3<f64>> = indices
+            .iter()
+            .map(|&i| s.cloud.points[i as usize])
+            .filter(|p| p.iter().all(|c| c.is_finite()))
+            .map(|p| NVector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect();
+        if points.len() < 3 {
+            return Err(ServiceError::invalid("selection_id", "the segment has fewer than 3 points with depth"));
+        }
+        let plane = fitting::fit_plane_pca(&points).map_err(|e| ServiceError::invalid(e.parameter(), e.to_string()))?;
+        let centroid = points.iter().sum::<NVector3<f64>>() / points.len() as f64;
+        // The thesis's diameter filter compares with the object's size: the
+        // segment's, not the rough rectangle's (which reaches the floor).
+        let diameter_m = match (req.use_selection, s.suggestions.as_ref().and_then(|c| c.current())) {
+            (false, Some(sugg)) => sugg.diameter_m,
+            _ => s.selection.diameter_m(&s.cloud).map_err(seg_error)?,
+        };
+        let segment = SegmentInfo {
+            plane_normal: plane.normal(),
+            plane_point_m: plane.centroid_m,
+            centroid_m: centroid,
+            diameter_m,
+            plane_normal_std_rad: plane.normal_std_rad,
+            points_m: Some(points),
+        };
+        let params = ModelFitParams { circle_method: method, ..ModelFitParams::default() };
+        let result = fitting::fit_joint_models(&chains, &segment, &params)
+            .map_err(|e| ServiceError::invalid(e.parameter(), e.to_string()))?;
+        let base = s.frame.base_from_camera;
+        let in_base_p = |p: &NVector3<f64>| base.map(|b| nv(&(b * NPoint3::from(*p)).coords));
+        let in_base_v = |v: &NVector3<f64>| base.map(|b| nv(&(b * *v)));
+        let hypotheses = result
+            .hypotheses
+            .iter()
+            .map(|h| {
+                let (kind, point, dir) = match &h.kind {
+                    FKind::Revolute { axis_point_m, axis_direction } => {
+                        (JointKind::Revolute, Some(*axis_point_m), *axis_direction)
+                    }
+                    FKind::Prismatic { direction } => (JointKind::Prismatic, None, *direction),
+                };
+                JointHypothesis {
+                    kind: kind as i32,
+                    axis_point_in_camera: point.as_ref().map(nv),
+                    axis_direction_in_camera: Some(nv(&dir)),
+                    grasp_point_in_camera: Some(nv(&h.grasp_point_m)),
+                    force_direction_in_camera: Some(nv(&h.force_direction)),
+                    axis_point_in_base: point.as_ref().and_then(in_base_p),
+                    axis_direction_in_base: in_base_v(&dir),
+                    grasp_point_in_base: in_base_p(&h.grasp_point_m),
+                    force_direction_in_base: in_base_v(&h.force_direction),
+                    axis_direction_std_rad: h.standard_error.direction_rad,
+                    position_std_m: h.standard_error.position_m,
+                    radius_m: h.evidence.radius_m.unwrap_or(0.0),
+                    score: h.score,
+                    evidence: h.description.clone(),
+                }
+            })
+            .collect();
+        Ok(FitJointModelResponse {
+            selection_id: id,
+            frame_id: s.frame.id,
+            hypotheses,
+            no_model_reason: result
+                .no_model
+                .map(|r| {
+                    // The first rejections say why, chain by chain.
+                    let why: Vec<String> = result
+                        .rejections
+                        .iter()
+                        .take(6)
+                        .map(|rj| format!("chain {}: {:?}", rj.chain_index, rj.reasons))
+                        .collect();
+                    if why.is_empty() { format!("{r:?}") } else { format!("{r:?}; {}", why.join("; ")) }
+                })
+                .unwrap_or_default(),
+            edge_points: edges.len() as u64,
+            chains: chains.len() as u32,
+            backend: engine.active_kind().to_string(),
+            elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
+        })
+    })
+    .await
+}
+
+/// Half-width of the window [`nearest_in_window`] searches, in pixels.
+const SILHOUETTE_WINDOW_PX: i64 = 2;
+
+/// The nearest (smallest z) valid point of an organised cloud around pixel (u, v).
+fn nearest_in_window(cloud: &Cloud, u: u32, v: u32) -> Point3 {
+    let (w, h) = (cloud.width as i64, cloud.height as i64);
+    let mut best = [f32::NAN; 3];
+    for dv in -SILHOUETTE_WINDOW_PX..=SILHOUETTE_WINDOW_PX {
+        for du in -SILHOUETTE_WINDOW_PX..=SILHOUETTE_WINDOW_PX {
+            let (uu, vv) = (u as i64 + du, v as i64 + dv);
+            if uu < 0 || vv < 0 || uu >= w || vv >= h {
+                continue;
+            }
+            let p = cloud.points[(vv * w + uu) as usize];
+            if p[2].is_finite() && (best[2].is_nan() || p[2] < best[2]) {
+                best = p;
+            }
+        }
+    }
+    best
+}
+
+pub type TrackStream = Pin<Box<dyn Stream<Item = Result<TrackUpdate, Status>> + Send>>;
+
+/// The supervisor's axis: direction and, for a revolute joint, a point.
+type SupervisorAxis = (Unit<NVector3<f64>>, Option<NPoint3<f64>>);
+
+fn encode_estimate(e: &articulation::JointEstimate, supervisor: Option<SupervisorAxis>) -> JointEstimate {
+    let class = match e.class {
+        AClass::Rigid => JointClass::Rigid,
+        AClass::Prismatic => JointClass::Prismatic,
+        AClass::Revolute => JointClass::Revolute,
+        AClass::Unknown => JointClass::Unknown,
+    };
+    let cmp = supervisor.and_then(|(d, p)| articulation::compare_axis(e, &d, p.as_ref()));
+    JointEstimate {
+        class: class as i32,
+        axis_direction: e.axis_direction_in_base.map(|d| nv(&d)),
+        axis_point: e.axis_point_in_base.map(|p| nv(&p.coords)),
+        travel: e.travel,
+        confidence: e.confidence,
+        samples: e.samples_used as u32,
+        reason: e.reason.clone(),
+        supervisor_axis_error_rad: cmp.map_or(0.0, |c| c.direction_error_rad),
+        supervisor_axis_distance_m: cmp.and_then(|c| c.point_distance_m).unwrap_or(0.0),
+    }
+}
+
+/// TrackSegment: ICP on every new frame after the request, with the joint
+/// estimated from the poses so far.
+pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Result<TrackStream, Status> {
+    let session = api.sessions().get(req.selection_id)?;
+    let store = Arc::clone(api.frames()?);
+    let supervisor = match req.supervisor_axis_direction {
+        None => None,
+        Some(d) => {
+            let v = NVector3::new(d.x, d.y, d.z);
+            if !(v.iter().all(|c| c.is_finite()) && v.norm() > 1e-9) {
+                return Err(ServiceError::invalid("supervisor_axis_direction", "must be finite and non-zero").into());
+            }
+            let p = req.supervisor_axis_point.map(|p| NPoint3::new(p.x, p.y, p.z));
+            if p.is_some_and(|p| !p.coords.iter().all(|c| c.is_finite())) {
+                return Err(ServiceError::invalid("supervisor_axis_point", "must be finite").into());
+            }
+            Some((Unit::new_normalize(v), p))
+        }
+    };
+    let (model, first_base) = {
+        let s = lock(&session);
+        let indices = segment_indices(&s, req.use_selection, req.selection_id)?;
+        let model: Vec<Point3> =
+            indices.iter().map(|&i| s.cloud.points[i as usize]).filter(|p| p.iter().all(|c| c.is_finite())).collect();
+        (model, s.frame.base_from_camera)
+    };
+    let tracker = Tracker::new(&model, TrackerParams::default())
+        .map_err(|e| ServiceError::invalid(e.field().unwrap_or("selection_id"), e.to_string()))?;
+    let max_frames = req.max_frames;
+    let (tx, rx) = mpsc::channel(2);
+    let api = api.clone();
+    tokio::spawn(async move {
+        // Moved into each blocking step and back: no copy of the model per frame.
+        let mut tracker = Some(tracker);
+        let (_, mut frames) = store.subscribe();
+        let mut samples: Vec<PoseSample> = Vec::new();
+        let mut skipped = 0u64;
+        let mut sent = 0u32;
+        loop {
+            let frame = tokio::select! {
+                r = frames.recv() => match r {
+                    Ok(f) => f,
+                    Err(broadcast::error::RecvError::Lagged(n)) => { skipped += n; continue; }
+                    Err(broadcast::error::RecvError::Closed) => return,
+                },
+                () = tx.closed() => return,
+            };
+            let Payload::Rgbd { intrinsics, depth, .. } = &frame.payload else { continue };
+            let (intrinsics, depth, base) = (*intrinsics, depth.clone(), frame.base_from_camera.or(first_base));
+            let Some(mut t) = tracker.take() else { return };
+            let result = api
+                .blocking(move |engine| {
+                    let cloud = engine.unproject(&depth, &intrinsics)?;
+                    let normals = engine.normals_organized(&cloud, &t.params().normals)?;
+                    let u = t
+                        .update(&engine, &cloud, &normals, &intrinsics, base.as_ref())
+                        .map_err(|e| ServiceError::invalid(e.field().unwrap_or("frame"), e.to_string()))?;
+                    Ok((t, u, engine.active_kind().to_string()))
+                })
+                .await;
+            let (t, u, backend) = match result {
+                Ok(r) => r,
+                Err(status) => {
+                    let _ = tx.send(Err(status)).await;
+                    return;
+                }
+            };
+            tracker = Some(t);
+            let time_s = frame.timestamp.seconds as f64 + frame.timestamp.nanos as f64 * 1e-9;
+            if u.state == TState::Tracking && samples.last().is_none_or(|last| time_s > last.time_s) {
+                samples
+                    .push(PoseSample { time_s, base_from_part: u.base_from_segment.unwrap_or(u.camera_from_segment) });
+            }
+            let joint = Some(match articulation::estimate_joint(&samples, &ArticulationParams::default()) {
+                Ok(e) => encode_estimate(&e, supervisor),
+                // Too few poses so far, and the like: say so, class unknown.
+                Err(e) => JointEstimate {
+                    class: JointClass::Unknown as i32,
+                    samples: samples.len() as u32,
+                    reason: e.to_string(),
+                    ..JointEstimate::default()
+                },
+            });
+            let state = match u.state {
+                TState::Tracking => TrackState::Tracking,
+                TState::Degraded => TrackState::Degraded,
+                TState::Lost => TrackState::Lost,
+            };
+            let msg = TrackUpdate {
+                frame_id: frame.id,
+                camera_from_segment: Some(convert::encode_transform(&u.camera_from_segment)),
+                base_from_segment: u.base_from_segment.as_ref().map(convert::encode_transform),
+                fitness: u.fitness,
+                inlier_ratio: u.inlier_ratio,
+                inlier_rmse_m: u.inlier_rmse_m,
+                state: state as i32,
+                reason: u.reason.clone().unwrap_or_default(),
+                joint,
+                frames_skipped: skipped,
+                backend,
+            };
+            if tx.send(Ok(msg)).await.is_err() {
+                return;
+            }
+            skipped = 0;
+            sent += 1;
+            if u.state == TState::Lost || (max_frames > 0 && sent >= max_frames) {
+                return;
+            }
+        }
+    });
+    Ok(Box::pin(ReceiverStream::new(rx)))
+}

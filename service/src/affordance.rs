@@ -569,9 +569,10 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
             let result = api
                 .blocking(move |engine| {
                     let cloud = engine.unproject(&depth, &intrinsics)?;
-                    let normals = engine.normals_organized(&cloud, &t.params().normals)?;
+                    // Normals only around the predicted footprint: whole-frame
+                    // normals cost several times the ICP itself.
                     let u = t
-                        .update(&engine, &cloud, &normals, &intrinsics, base.as_ref())
+                        .update_with_roi_normals(&engine, &cloud, &intrinsics, base.as_ref())
                         .map_err(|e| ServiceError::invalid(e.field().unwrap_or("frame"), e.to_string()))?;
                     Ok((t, u, engine.active_kind().to_string()))
                 })

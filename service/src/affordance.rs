@@ -14,7 +14,7 @@ use surrogate_compute::{Cloud, Intrinsics, Point3};
 use surrogate_perception::segmentation::{Selection, SuggestionCursor};
 
 use crate::error::ServiceError;
-use crate::frames::Frame;
+use crate::frames::{Frame, wire};
 
 /// Selections kept at once: a few supervisors each with a handful of
 /// selections; each holds a frame (~2.7 MB) and its cloud (3.7 MB).
@@ -110,18 +110,14 @@ fn seg_error(e: SegmentationError) -> ServiceError {
     }
 }
 
-fn vector3(v: [f64; 3]) -> Vector3 {
-    Vector3 { x: v[0], y: v[1], z: v[2] }
-}
-
 pub(crate) fn encode_suggestion(s: &Suggestion) -> SegmentSuggestion {
     SegmentSuggestion {
         rank: s.rank as u32,
         indices: s.indices.clone(),
-        plane_normal_in_camera: Some(vector3(s.plane.normal)),
+        plane_normal_in_camera: Some(wire::vector3(s.plane.normal)),
         plane_d_m: s.plane.d,
         score: s.score,
-        centroid_in_camera: Some(vector3(s.centroid_m)),
+        centroid_in_camera: Some(wire::vector3(s.centroid_m)),
         diameter_m: s.diameter_m,
     }
 }
@@ -146,13 +142,7 @@ pub async fn select(api: &PerceptionApi, req: SelectRequest) -> Result<SelectRes
     let view_msg = req.view.clone();
     let (id, session) = if req.selection_id == 0 {
         let store = api.frames()?;
-        let frame = store.get(req.frame_id).map_err(|e| {
-            if e.latest == 0 {
-                ServiceError::NotFound(format!("frame_id: no frame has arrived yet from source {:?}", store.source()))
-            } else {
-                ServiceError::NotFound(format!("frame_id: {e}"))
-            }
-        })?;
+        let frame = store.frame_for_request(req.frame_id)?;
         let Payload::Rgbd { intrinsics, depth, .. } = &frame.payload else {
             return Err(ServiceError::FailedPrecondition(format!(
                 "frame {} is a point cloud without a camera model; selections need depth frames",
@@ -307,7 +297,7 @@ use tokio_stream::wrappers::ReceiverStream;
 const EDGE_MARGIN_PX: i64 = 3;
 
 fn nv(v: &NVector3<f64>) -> Vector3 {
-    Vector3 { x: v.x, y: v.y, z: v.z }
+    wire::vector3([v.x, v.y, v.z])
 }
 
 /// The segment's pixel indices: the current suggestion's, or the selection's.

@@ -101,11 +101,7 @@ impl FrameApi {
                 let (cloud, rgb) = match &frame.payload {
                     Payload::Rgbd { intrinsics, depth, rgb, .. } => {
                         let cloud = engine.unproject(depth, intrinsics)?;
-                        let rgb = if view.msg.omit_color {
-                            None
-                        } else {
-                            rgb.as_ref().map(|c| wire::rgb_at_stride(c, depth.width, depth.height, 1))
-                        };
+                        let rgb = if view.msg.omit_color { None } else { rgb.as_deref().map(wire::rgb_pixels) };
                         (cloud, rgb)
                     }
                     Payload::Cloud { cloud, rgb } => {
@@ -288,13 +284,7 @@ impl FrameService for FrameApi {
     async fn get_frame(&self, req: Request<GetFrameRequest>) -> Result<Response<GetFrameResponse>, Status> {
         let req = req.into_inner();
         let view = validate_view(req.view, "view")?;
-        let frame = self.store.get(req.frame_id).map_err(|e| {
-            if e.latest == 0 {
-                ServiceError::NotFound(format!("no frame has arrived yet from source {:?}", self.store.source()))
-            } else {
-                ServiceError::NotFound(format!("frame_id: {e}"))
-            }
-        })?;
+        let frame = self.store.frame_for_request(req.frame_id)?;
         let (frame, backend) = self.render_view(frame, &view).await?;
         Ok(Response::new(GetFrameResponse { frame: Some(frame), backend }))
     }

@@ -208,6 +208,18 @@ impl FrameStore {
         found.ok_or(FrameNotFound { requested: id, oldest, latest })
     }
 
+    /// [`get`](Self::get) for a request's `frame_id`: NOT_FOUND saying what
+    /// the ring holds, or that nothing has arrived yet.
+    pub fn frame_for_request(&self, id: u64) -> Result<Arc<Frame>, crate::error::ServiceError> {
+        self.get(id).map_err(|e| {
+            crate::error::ServiceError::NotFound(if e.latest == 0 {
+                format!("frame_id: no frame has arrived yet from source {:?}", self.source)
+            } else {
+                format!("frame_id: {e}")
+            })
+        })
+    }
+
     /// The latest frame and a receiver of every frame after it.
     pub fn subscribe(&self) -> (Option<Arc<Frame>>, broadcast::Receiver<Arc<Frame>>) {
         let ring = self.lock();

@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use bytes::Bytes;
 use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternion, Vector3 as NVector3};
-use surrogate_compute::{Cloud, Point3};
-use surrogate_proto::convert::{self, ConversionError, MAX_POINTS};
+use surrogate_compute::Point3;
+use surrogate_proto::convert::{self, ConversionError};
 use surrogate_proto::v1::{
     self as pb, Image, JointKind as PbJointKind, MechanismKind as PbMechanismKind, PointCloud2, PointField,
     PointFieldDatatype, RgbdFrame,
@@ -182,16 +182,7 @@ pub fn encode_depth(frame: &Frame, depth: &surrogate_compute::DepthImage, depth_
     } else {
         ("32FC1", 4, depth.depth_m.iter().flat_map(|z| z.to_le_bytes()).collect())
     };
-    Image {
-        timestamp: Some(frame.timestamp),
-        frame_id: CAMERA_FRAME_ID.into(),
-        height: depth.height,
-        width: depth.width,
-        encoding: encoding.into(),
-        is_bigendian: false,
-        step: depth.width * bpp,
-        data: Bytes::from(data),
-    }
+    encode_image(frame, depth.width, depth.height, encoding, bpp, data)
 }
 
 fn encode_image(frame: &Frame, width: u32, height: u32, encoding: &str, bpp: u32, data: Vec<u8>) -> Image {
@@ -292,19 +283,9 @@ pub fn encode_cloud_rgb(
     }
 }
 
-/// Colour per point of an organised cloud taken from an rgb8 image on the
-/// same grid (stride output keeps every factor-th pixel).
-pub fn rgb_at_stride(rgb: &[u8], width: u32, height: u32, factor: u32) -> Vec<[u8; 3]> {
-    let f = factor.max(1) as usize;
-    let (w, h) = (width as usize, height as usize);
-    let mut out = Vec::with_capacity(w.div_ceil(f) * h.div_ceil(f));
-    for v in (0..h).step_by(f) {
-        for u in (0..w).step_by(f) {
-            let i = 3 * (v * w + u);
-            out.push([rgb[i], rgb[i + 1], rgb[i + 2]]);
-        }
-    }
-    out
+/// An rgb8 image's pixels as per-point colours.
+pub fn rgb_pixels(rgb: &[u8]) -> Vec<[u8; 3]> {
+    rgb.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
 /// Mean colour of the points that fell into each voxel centroid's voxel
@@ -332,17 +313,6 @@ pub fn rgb_per_voxel(points: &[Point3], rgb: &[[u8; 3]], centroids: &[Point3], l
         })
         .collect()
 }
-
-/// The points of a cloud frame, bounded like any decoded cloud.
-pub fn cloud_of(frame: &Frame) -> Option<(&Cloud, Option<&[[u8; 3]]>)> {
-    match &frame.payload {
-        Payload::Cloud { cloud, rgb } => Some((cloud, rgb.as_deref())),
-        Payload::Rgbd { .. } => None,
-    }
-}
-
-/// Largest number of points a view may carry (as for any cloud request).
-pub const MAX_VIEW_POINTS: u64 = MAX_POINTS;
 
 pub fn mechanism_kind(kind: surrogate_sim::MechanismKind) -> PbMechanismKind {
     use surrogate_sim::MechanismKind as K;
@@ -372,7 +342,7 @@ pub fn isometry_of_pose(p: &surrogate_sim::Pose) -> Isometry3<f64> {
     )
 }
 
-fn vector3(v: [f64; 3]) -> pb::Vector3 {
+pub fn vector3(v: [f64; 3]) -> pb::Vector3 {
     pb::Vector3 { x: v[0], y: v[1], z: v[2] }
 }
 

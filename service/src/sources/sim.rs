@@ -148,12 +148,7 @@ impl SimHandle {
         let mut st = self.lock();
         let mut scene = st.scene.clone();
         for (index, (name, value)) in joints.iter().enumerate() {
-            if joints[..index].iter().any(|(n, _)| n == name) {
-                return Err(IndexedSimError {
-                    index,
-                    error: SimError::InvalidParameter { field: "name".into(), reason: format!("{name:?} is repeated") },
-                });
-            }
+            unique_name(joints, index)?;
             scene.set_joint(name, *value).map_err(|error| IndexedSimError { index, error })?;
         }
         st.animations.retain(|a| !joints.iter().any(|(n, _)| *n == a.name));
@@ -166,12 +161,7 @@ impl SimHandle {
     pub fn animate(&self, entries: Vec<(String, JointTrajectory)>) -> Result<f64, IndexedSimError> {
         let mut st = self.lock();
         for (index, (name, trajectory)) in entries.iter().enumerate() {
-            if entries[..index].iter().any(|(n, _)| n == name) {
-                return Err(IndexedSimError {
-                    index,
-                    error: SimError::InvalidParameter { field: "name".into(), reason: format!("{name:?} is repeated") },
-                });
-            }
+            unique_name(&entries, index)?;
             let one = Script { entries: vec![(name.clone(), trajectory.clone())] };
             one.validate(&st.scene).map_err(|error| IndexedSimError { index, error })?;
         }
@@ -180,6 +170,18 @@ impl SimHandle {
         st.animations.extend(entries.into_iter().map(|(name, trajectory)| Animation { name, trajectory, start_s }));
         Ok(start_s)
     }
+}
+
+/// Entry `index` of a request's list must not repeat an earlier entry's name.
+fn unique_name<T>(entries: &[(String, T)], index: usize) -> Result<(), IndexedSimError> {
+    let name = &entries[index].0;
+    if entries[..index].iter().any(|(n, _)| n == name) {
+        return Err(IndexedSimError {
+            index,
+            error: SimError::InvalidParameter { field: "name".into(), reason: format!("{name:?} is repeated") },
+        });
+    }
+    Ok(())
 }
 
 /// A rendered frame as a store frame.

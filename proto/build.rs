@@ -11,7 +11,9 @@ const PROTOS: &[&str] = &[
     "surrogate/v1/affordance.proto",
     "surrogate/v1/frames.proto",
     "surrogate/v1/perception_service.proto",
+    "surrogate/v1/planner.proto",
     "surrogate/v1/sensor.proto",
+    "surrogate/v1/session.proto",
     "surrogate/v1/simulator.proto",
 ];
 

@@ -26,5 +26,11 @@ pub const PERCEPTION_SERVICE_NAME: &str = "surrogate.v1.PerceptionService";
 /// Full name of the frame service.
 pub const FRAME_SERVICE_NAME: &str = "surrogate.v1.FrameService";
 
+/// Full name of the session (world model) service.
+pub const SESSION_SERVICE_NAME: &str = "surrogate.v1.SessionService";
+
 /// Full name of the simulator service.
 pub const SIMULATOR_SERVICE_NAME: &str = "surrogate.v1.SimulatorService";
+
+/// Full name of the planner service.
+pub const PLANNER_SERVICE_NAME: &str = "surrogate.v1.PlannerService";

@@ -1,8 +1,8 @@
 //! Segment-suggestion latency on a 640x480 simulated busy-box frame, CPU backend, with the
 //! supervisor's rough rectangle (1.5x the box flap's image bounding box):
 //! - `suggest_segments`: from the organised cloud and normals already computed;
-//! - `end_to_end`: depth image to suggestions (unproject, normals, suggestions), the
-//!   call-to-answer figure the 50 ms target is about.
+//! - `end_to_end`: depth image to suggestions (unproject, the selection's normals,
+//!   suggestions), the call-to-answer figure the 50 ms target is about.
 //!
 //! `cargo bench -p surrogate-perception --bench segmentation`; for p95 run
 //! `cargo run --release -p surrogate-perception --example segmentation_latency`.
@@ -10,11 +10,13 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use surrogate_compute::normals::NormalParams;
 use surrogate_compute::{DepthImage, Engine, Intrinsics, Kernels};
-use surrogate_perception::segmentation::{PixelRect, SelectOp, Selection, SuggestParams, ViewCamera, suggest_segments};
+use surrogate_perception::segmentation::{
+    PixelRect, SelectOp, Selection, SuggestParams, ViewCamera, normals_for_selection, suggest_segments,
+};
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
 
 /// The default busy box's frame and a rectangle 1.5x the flap's bounding box.
-fn frame_and_rect() -> (DepthImage, PixelRect) {
+fn frame_and_rect() -> (DepthImage, Vec<u8>, PixelRect) {
     let scene = Scene::default_busy_box();
     let frame = Renderer::new(VirtualKinect::default_pr2()).render(&scene, 0, 0.0, 42);
     let flap = scene.label_id(Some("box_flap"), "flap").expect("flap label");
@@ -27,32 +29,32 @@ fn frame_and_rect() -> (DepthImage, PixelRect) {
     }
     let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, (u1 - u0 + 1.0) * 0.75, (v1 - v0 + 1.0) * 0.75);
     let rect = PixelRect { u_min: cu - hu, v_min: cv - hv, u_max: cu + hu, v_max: cv + hv };
-    (DepthImage { width: frame.width, height: frame.height, depth_m: frame.depth_m }, rect)
+    (DepthImage { width: frame.width, height: frame.height, depth_m: frame.depth_m }, frame.rgb, rect)
 }
 
 fn bench(c: &mut Criterion) {
     let engine = Engine::cpu();
     let k: &dyn Kernels = engine.cpu_backend();
-    let (depth, rect) = frame_and_rect();
+    let (depth, rgb, rect) = frame_and_rect();
     let intr = Intrinsics::KINECT_640X480;
     let view = ViewCamera::sensor(intr);
     let cloud = k.unproject(&depth, &intr).expect("unproject");
-    let normals = k.normals_organized(&cloud, &NormalParams::default()).expect("normals");
     let mut sel = Selection::for_cloud(&cloud);
     sel.apply(SelectOp::Add, &rect, &view, &cloud).expect("select");
+    let normals = normals_for_selection(k, &cloud, &sel, &NormalParams::default()).expect("normals");
     let params = SuggestParams::default();
     let mut g = c.benchmark_group("segmentation_640x480_cpu");
     g.sample_size(30);
     g.bench_function("suggest_segments", |b| {
-        b.iter(|| suggest_segments(k, &cloud, &normals, &sel, &params).expect("suggest"))
+        b.iter(|| suggest_segments(k, &cloud, &normals, Some(&rgb), &sel, &params).expect("suggest"))
     });
     g.bench_function("end_to_end", |b| {
         b.iter(|| {
             let cloud = k.unproject(&depth, &intr).expect("unproject");
-            let normals = k.normals_organized(&cloud, &NormalParams::default()).expect("normals");
             let mut sel = Selection::for_cloud(&cloud);
             sel.apply(SelectOp::Add, &rect, &view, &cloud).expect("select");
-            suggest_segments(k, &cloud, &normals, &sel, &params).expect("suggest")
+            let normals = normals_for_selection(k, &cloud, &sel, &NormalParams::default()).expect("normals");
+            suggest_segments(k, &cloud, &normals, Some(&rgb), &sel, &params).expect("suggest")
         })
     });
     g.finish();

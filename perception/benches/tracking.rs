@@ -1,11 +1,12 @@
-//! Per-frame tracking cost on 640x480 simulated frames, CPU backend: normals (full frame, as a
-//! live pipeline computes them once per frame, or only around the predicted footprint) plus
-//! point-to-plane ICP, for a ~5k and a ~20k point segment.
+//! Per-frame tracking cost on 640x480 simulated frames, CPU backend, the way the service's
+//! TrackSegment runs it: `update_with_roi_normals` (normals around the predicted footprint,
+//! then ICP). The rate case is the drawer sliding at 5 cm/s: its front and sides at ~1 m are a
+//! ~7k point segment (the 5k-20k range), thinned to 2000 model points. The lever
+//! turning at 30 deg/s (1.7k points, the accuracy case) is measured beside it.
 //!
 //! `cargo bench -p surrogate-perception --bench tracking`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use surrogate_compute::normals::NormalParams;
 use surrogate_compute::{Cloud, DepthImage, Engine, Intrinsics, Kernels, Point3};
 use surrogate_perception::tracking::{TrackState, Tracker, TrackerParams};
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
@@ -19,7 +20,6 @@ struct Case {
     /// Joint value of frame 0 and its change per frame (30 frames/s).
     q0: f64,
     dq_per_frame: f64,
-    params: TrackerParams,
 }
 
 /// Frames of `mechanism` moving, and the model: its moving parts in frame 0.
@@ -57,55 +57,31 @@ fn bench_tracking(c: &mut Criterion) {
     let engine = Engine::cpu();
     let k: &dyn Kernels = engine.cpu_backend();
     let cases = [
-        Case {
-            name: "lever",
-            mechanism: "lever",
-            q0: -0.5,
-            dq_per_frame: 1f64.to_radians(),
-            params: TrackerParams::default(),
-        },
-        Case {
-            name: "drawer",
-            mechanism: "drawer",
-            q0: 0.02,
-            dq_per_frame: 0.05 / 30.0,
-            params: TrackerParams::default(),
-        },
+        Case { name: "drawer", mechanism: "drawer", q0: 0.02, dq_per_frame: 0.05 / 30.0 },
+        Case { name: "lever", mechanism: "lever", q0: -0.5, dq_per_frame: 1f64.to_radians() },
     ];
-    let mut group = c.benchmark_group("tracking_update_640x480_cpu");
+    let params = TrackerParams::default();
+    let mut group = c.benchmark_group("tracking_update_with_roi_normals_640x480_cpu");
     group.sample_size(30);
     for case in &cases {
         let (model, clouds) = render(k, case);
-        let model_points = Tracker::new(&model, case.params).expect("tracker").model_points().len();
-        eprintln!("{}: segment {} points, model {} points after downsampling", case.name, model.len(), model_points);
-        for roi in [false, true] {
-            let label = format!(
-                "{}_{}k_seg_{}_model/{}",
-                case.name,
-                model.len() / 1000,
-                model_points,
-                if roi { "roi_normals" } else { "full_normals" }
-            );
-            let mut tracker = Tracker::new(&model, case.params).expect("tracker");
-            // Ping-pong through the frames so consecutive updates are always neighbours.
-            let order: Vec<usize> = (0..FRAMES).chain((1..FRAMES - 1).rev()).collect();
-            let mut i = 0usize;
-            group.bench_function(label, |b| {
-                b.iter(|| {
-                    let cloud = &clouds[order[i % order.len()]];
-                    i += 1;
-                    let u = if roi {
-                        tracker.update_with_roi_normals(k, cloud, &K, None).expect("update")
-                    } else {
-                        let n = k.normals_organized(cloud, &NormalParams::default()).expect("normals");
-                        tracker.update(k, cloud, &n, &K, None).expect("update")
-                    };
-                    // A lost track skips ICP and would flatter the figure.
-                    assert_eq!(u.state, TrackState::Tracking, "{:?}", u.reason);
-                    u.iterations
-                })
-            });
-        }
+        let model_points = Tracker::new(&model, params).expect("tracker").model_points().len();
+        eprintln!("{}: segment {} points, model {} points", case.name, model.len(), model_points);
+        let label = format!("{}_{}_segment_points_{}_model_points", case.name, model.len(), model_points);
+        let mut tracker = Tracker::new(&model, params).expect("tracker");
+        // Ping-pong through the frames so consecutive updates are always neighbours.
+        let order: Vec<usize> = (0..FRAMES).chain((1..FRAMES - 1).rev()).collect();
+        let mut i = 0usize;
+        group.bench_function(label, |b| {
+            b.iter(|| {
+                let cloud = &clouds[order[i % order.len()]];
+                i += 1;
+                let u = tracker.update_with_roi_normals(k, cloud, &K, None).expect("update");
+                // A lost track skips ICP and would flatter the figure.
+                assert_eq!(u.state, TrackState::Tracking, "{:?}", u.reason);
+                u.iterations
+            })
+        });
     }
     group.finish();
 }

@@ -1,6 +1,8 @@
 //! Joint models from image edges lifted into 3D (thesis section 3.4, design note section 3).
 //!
 //! The pipeline, all in the camera frame (metres, radians):
+//! 0. [`lift_segment_edges`] / [`fit_segment`]: the edge pixels near a segment, each with
+//!    the nearest depth in a small window, lifted by the edge-projection kernel.
 //! 1. [`link_edge_chains`]: 8-connected linking of edge pixels (Canny, lifted into 3D by the
 //!    edge-projection kernel) into chains, split at junctions and at 3D depth jumps.
 //! 2. Per chain: [`fit_circle_3d`] (PCA or segment plane, projection, 2D circle fit from
@@ -13,6 +15,7 @@
 
 pub mod chains;
 pub mod circle2d;
+pub mod edges;
 pub mod geometry;
 pub mod hypotheses;
 pub mod synthetic;
@@ -22,6 +25,7 @@ pub use circle2d::{
     Circle2Fit, CircleMethod, CircleStdError, fit_circle, fit_circle_hyper, fit_circle_kasa, fit_circle_mls,
     fit_circle_taubin, refine_circle_lm,
 };
+pub use edges::{EdgeLiftParams, SegmentEdgesInput, SegmentFit, fit_segment, lift_segment_edges};
 pub use geometry::{
     Circle3Fit, Circle3StdError, GivenPlane, LineFit, PlaneChoice, PlaneFit, PlaneSource, fit_circle_3d,
     fit_circle_3d_with, fit_line_3d, fit_plane_pca,

@@ -12,9 +12,11 @@
 //! Frames: the cloud and its normals are in the sensor's optical frame (+x right, +y down,
 //! +z forward), metres.
 
+mod normals;
 mod selection;
 mod suggest;
 
+pub use normals::normals_for_selection;
 pub use selection::{PixelRect, SelectOp, Selection, ViewCamera};
 pub use suggest::{SuggestParams, Suggestion, SuggestionCursor, suggest_segments};
 

@@ -2,10 +2,21 @@
 //!
 //! The model is the segment's points as seen in the first frame, in that frame's camera
 //! coordinates, so the model frame *is* the first camera frame and the first pose is the
-//! identity. Each live frame is an organised cloud in the camera optical frame; the model,
-//! voxel-downsampled once, is registered to it by point-to-plane ICP with projective data
-//! association (O(1) per point, the design's choice), warm-started from the last pose or a
-//! constant-velocity prediction of it.
+//! identity. Each live frame is an organised cloud in the camera optical frame; the model
+//! (every point of a Kinect-sized segment, evenly thinned above
+//! [`TrackerParams::max_model_points`]) is registered to it, warm-started from the last pose
+//! or a constant-velocity prediction of it.
+//!
+//! The default association ([`TrackAssociation::ProjectiveWindow`]) takes as partner the
+//! nearest point among the pixels around where a model point projects, within the predicted
+//! footprint, and minimises point-to-plane (Huber-weighted) plus a lightly weighted tangential
+//! point-to-point residual: point-to-plane alone leaves a flat part free to slide and turn in
+//! its own plane (a lever turning about its bar's normal), and the outline pins that. Pairs
+//! whose model and target normals disagree, and model points that face away from the camera
+//! at the current pose, are left out, so a face that turned away (a side of the bar) does not
+//! drag the pose onto its neighbour. Large models register coarse to fine. That reduction
+//! runs on the CPU (rayon) for both backends, since the compute kernels have no such
+//! objective; the per-frame normals run on the backend given.
 //!
 //! Every frame is checked before its pose is believed: overlap (fitness), tightness of the
 //! fit (inlier ratio, inlier RMSE) and a plausible step from the last accepted pose. A frame
@@ -16,12 +27,21 @@
 //! Units: metres and radians; transforms are named `target_from_source`.
 
 use nalgebra::{Isometry3, Point3 as NPoint3, Vector3};
+use rayon::prelude::*;
 use surrogate_compute::cpu::{KF32, project_to_index, transform};
-use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpTarget, StopReason, pose_rows_f32};
+use surrogate_compute::icp::{self, Association, IcpMethod, IcpParams, IcpSums, IcpTarget, StopReason, pose_rows_f32};
 use surrogate_compute::normals::{NAN3, NormalParams};
 use surrogate_compute::types::{is_finite, validate_points};
 use surrogate_compute::voxel::{centroids_by, validate_leaf, voxel_of};
 use surrogate_compute::{Cloud, ComputeError, Intrinsics, Kernels, Point3};
+
+/// Neighbours of the model's k-nearest-neighbour normals: about a 4 mm radius at the
+/// Kinect's 2 mm pixel pitch, local enough for the lever's 20 mm knob.
+const MODEL_NORMAL_NEIGHBOURS: usize = 12;
+
+/// Model points seen more obliquely than this are skipped: the Kinect drops such pixels
+/// (70-82 degrees), and beyond 90 the surface faces away.
+const MAX_INCIDENCE_RAD: f32 = 80.0 * std::f32::consts::PI / 180.0;
 
 /// Errors of the tracker; invalid input names the field or parameter at fault.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -76,8 +96,14 @@ pub enum TrackAssociation {
     Projective,
     /// Exact nearest neighbour among the frame's points in the predicted footprint (a k-d
     /// tree per frame on the CPU): converges where edges and curved parts constrain the pose.
-    #[default]
     NearestNeighborInRoi,
+    /// Nearest neighbour among the pixels within [`TrackerParams::window_radius_px`] of where
+    /// the model point projects (the pixel grid is the spatial index), minimising
+    /// point-to-plane plus a weighted tangential point-to-point residual so that sliding
+    /// along a flat part is pinned by its outline. The reduction runs on the CPU whichever
+    /// backend computes the normals: the compute kernels have no such objective.
+    #[default]
+    ProjectiveWindow,
 }
 
 /// Tracker settings. Defaults suit a Kinect-class sensor at 0.5-2 m and 30 frames/s.
@@ -101,6 +127,23 @@ pub struct TrackerParams {
     /// only; 0 disables). Point-to-plane leaves sliding along a flat part unconstrained, and
     /// noise then walks the pose frame after frame; point-to-point pins it by the outline.
     pub refine_point_to_point_iterations: u32,
+    /// Coarse-to-fine (`ProjectiveWindow` only): a model of more than twice this many points
+    /// first registers an even subsample of about this many, then runs at most
+    /// `fine_iterations` on all of it.
+    pub coarse_model_points: usize,
+    pub fine_iterations: u32,
+    /// Half width of the pixel window searched for a partner (`ProjectiveWindow` only).
+    pub window_radius_px: u32,
+    /// Weight of the tangential point-to-point residual against the point-to-plane one
+    /// (`ProjectiveWindow` only; 0 is plain point-to-plane).
+    pub tangential_weight: f64,
+    /// Point-to-plane residuals beyond this are down-weighted (Huber), metres
+    /// (`ProjectiveWindow` only).
+    pub huber_m: f64,
+    /// Pairs whose model and target normals differ by more than this are rejected, and model
+    /// points seen at more than 80 degrees from face-on are skipped (`ProjectiveWindow`
+    /// only): a face that turned away must not pull on the one beside it.
+    pub max_normal_angle_rad: f32,
     /// A pair fits tightly when its point-to-plane residual is within this.
     pub inlier_distance_m: f32,
     /// Below this share of model points with a partner, the frame fails (occluded or gone).
@@ -125,8 +168,12 @@ pub struct TrackerParams {
 impl Default for TrackerParams {
     fn default() -> Self {
         Self {
-            voxel_leaf_m: 0.005,
-            max_model_points: 4000,
+            // Every point of a Kinect-sized segment: voxel centroids blur the outline that
+            // pins in-plane motion, and make even the first frame's fit inexact.
+            voxel_leaf_m: 0.0,
+            // The 30 frames/s budget: a 7k-point drawer front thinned to this tracks as well
+            // (0.13 vs 0.11 deg median) at two thirds of the cost of 4000.
+            max_model_points: 2000,
             min_model_points: 30,
             max_iterations: 30,
             max_correspondence_distance_m: 0.02,
@@ -135,8 +182,16 @@ impl Default for TrackerParams {
             // Constant velocity amplifies sliding along the weakly constrained in-plane
             // directions of flat parts (measured: the turning lever is lost after ~35 frames).
             prediction: Prediction::Hold,
-            association: TrackAssociation::NearestNeighborInRoi,
+            association: TrackAssociation::ProjectiveWindow,
             refine_point_to_point_iterations: 0,
+            coarse_model_points: 1000,
+            fine_iterations: 10,
+            window_radius_px: 3,
+            tangential_weight: 0.2,
+            huber_m: 0.003,
+            // Window and k-nearest-neighbour normals differ by up to ~35 degrees on thin
+            // curved parts (valve spokes); faces of a box differ by 90.
+            max_normal_angle_rad: 0.8,
             inlier_distance_m: 0.005,
             min_fitness: 0.5,
             min_inlier_ratio: 0.7,
@@ -180,6 +235,8 @@ impl TrackerParams {
             ("max_inlier_rmse_m", self.max_inlier_rmse_m),
             ("max_step_translation_m", self.max_step_translation_m),
             ("max_step_rotation_rad", self.max_step_rotation_rad),
+            ("huber_m", self.huber_m),
+            ("max_normal_angle_rad", self.max_normal_angle_rad as f64),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(TrackingError::invalid(field, format!("{v} must be finite and > 0")));
@@ -202,6 +259,24 @@ impl TrackerParams {
             if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
                 return Err(TrackingError::invalid(field, format!("{v} must be in [0, 1]")));
             }
+        }
+        if !(self.tangential_weight.is_finite() && (0.0..=100.0).contains(&self.tangential_weight)) {
+            return Err(TrackingError::invalid(
+                "tangential_weight",
+                format!("{} must be in [0, 100]", self.tangential_weight),
+            ));
+        }
+        if !(1..=1000).contains(&self.fine_iterations) {
+            return Err(TrackingError::invalid(
+                "fine_iterations",
+                format!("{} is outside 1..=1000", self.fine_iterations),
+            ));
+        }
+        if !(1..=15).contains(&self.window_radius_px) {
+            return Err(TrackingError::invalid(
+                "window_radius_px",
+                format!("{} is outside 1..=15", self.window_radius_px),
+            ));
         }
         if self.roi_margin_px > 1000 {
             return Err(TrackingError::invalid("roi_margin_px", format!("{} exceeds 1000", self.roi_margin_px)));
@@ -273,6 +348,8 @@ pub struct Tracker {
     /// Downsampled model, finite points, in the model frame (first camera frame).
     model: Vec<Point3>,
     model_centroid: Vector3<f64>,
+    /// Unit normal of each model point (k-nearest-neighbour PCA, facing the first camera).
+    model_normals: Vec<Point3>,
     state: TrackState,
     sequence: u64,
     /// Last accepted pose and the `base_from_camera` it came with.
@@ -309,7 +386,8 @@ impl Tracker {
             finite
         };
         if model.len() > params.max_model_points {
-            // Voxel centroids come in grid order, so an even stride thins uniformly in space.
+            // Voxel centroids come in grid order and raw segments in pixel order, so an even
+            // stride thins uniformly either way.
             let n = model.len();
             model = (0..params.max_model_points).map(|i| model[i * n / params.max_model_points]).collect();
         }
@@ -324,6 +402,8 @@ impl Tracker {
                 ),
             ));
         }
+        // Facing the first camera, the origin of the model frame.
+        let model_normals = surrogate_compute::normals::normals_knn(&model, MODEL_NORMAL_NEIGHBOURS, [0.0; 3])?;
         let mut centroid = Vector3::zeros();
         for p in &model {
             centroid += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
@@ -333,6 +413,7 @@ impl Tracker {
             params,
             model,
             model_centroid: centroid,
+            model_normals,
             state: TrackState::Tracking,
             sequence: 0,
             camera_from_segment: Isometry3::identity(),
@@ -466,16 +547,25 @@ impl Tracker {
             }
         }
         let filled = roi.map(|r| -> Result<PixelRect, TrackingError> {
-            let mut crop = Vec::with_capacity(r.width as usize * r.height as usize);
-            for v in r.v0..r.v0 + r.height {
+            // Normals of the region's pixels from a crop grown by the normal window, so that
+            // the ones on the region's border see the same neighbours as in the full frame.
+            let g = self.params.normals.window_radius_px;
+            let (cu0, cv0) = (r.u0.saturating_sub(g), r.v0.saturating_sub(g));
+            let cu1 = (r.u0 + r.width + g).min(target.width);
+            let cv1 = (r.v0 + r.height + g).min(target.height);
+            let cw = (cu1 - cu0) as usize;
+            let mut crop = Vec::with_capacity(cw * (cv1 - cv0) as usize);
+            for v in cv0..cv1 {
                 let row = v as usize * w;
-                crop.extend_from_slice(&target.points[row + r.u0 as usize..row + (r.u0 + r.width) as usize]);
+                crop.extend_from_slice(&target.points[row + cu0 as usize..row + cu1 as usize]);
             }
-            let crop = Cloud { width: r.width, height: r.height, points: crop };
+            let crop = Cloud { width: cu1 - cu0, height: cv1 - cv0, points: crop };
             let crop_normals = k.normals_organized(&crop, &self.params.normals)?;
-            for (dv, chunk) in crop_normals.chunks_exact(r.width as usize).enumerate() {
-                let row = (r.v0 as usize + dv) * w + r.u0 as usize;
-                normals[row..row + r.width as usize].copy_from_slice(chunk);
+            let du = (r.u0 - cu0) as usize;
+            for v in r.v0..r.v0 + r.height {
+                let from = (v - cv0) as usize * cw + du;
+                let row = v as usize * w + r.u0 as usize;
+                normals[row..row + r.width as usize].copy_from_slice(&crop_normals[from..from + r.width as usize]);
             }
             Ok(r)
         });
@@ -540,7 +630,56 @@ impl Tracker {
             min_correspondences: ((self.model.len() as f64 * self.params.min_fitness * 0.5).ceil() as u32).max(6),
             initial_target_from_source: predicted,
         };
+        let mut window = None;
         let result = match self.params.association {
+            TrackAssociation::ProjectiveWindow => {
+                let Some(roi) = self.predicted_roi(intrinsics, base_from_camera) else {
+                    return Ok(self.fail(
+                        sequence,
+                        base_from_camera,
+                        Quality::default(),
+                        0,
+                        "part predicted out of view".into(),
+                    ));
+                };
+                let w = WindowTarget {
+                    cloud: target,
+                    normals: target_normals,
+                    k: KF32::from(intrinsics),
+                    roi,
+                    radius_px: self.params.window_radius_px as i64,
+                    max_d2: self.params.max_correspondence_distance_m.powi(2),
+                };
+                let objective = self.objective();
+                // Coarse to fine: most iterations on an even subsample of the model, then a
+                // few on all of it from there.
+                let n_coarse = self.params.coarse_model_points.max(1);
+                let stride = if self.model.len() > 2 * n_coarse { self.model.len().div_ceil(n_coarse) } else { 1 };
+                let mut start = icp_params;
+                let mut coarse_iterations = 0;
+                if stride > 1 {
+                    let coarse: Vec<Point3> = self.model.iter().step_by(stride).copied().collect();
+                    let coarse_normals: Vec<Point3> = self.model_normals.iter().step_by(stride).copied().collect();
+                    let coarse_params = IcpParams {
+                        min_correspondences: (icp_params.min_correspondences as usize / stride).max(6) as u32,
+                        ..icp_params
+                    };
+                    let r = icp::run(&coarse, &coarse_params, |t, centre| {
+                        Ok(window_sums(&coarse, &coarse_normals, &w, t, centre, &objective))
+                    })?;
+                    if r.stop_reason != StopReason::TooFewCorrespondences {
+                        start.initial_target_from_source = r.target_from_source;
+                        start.max_iterations = self.params.fine_iterations;
+                        coarse_iterations = r.iterations;
+                    }
+                }
+                let mut r = icp::run(&self.model, &start, |t, centre| {
+                    Ok(window_sums(&self.model, &self.model_normals, &w, t, centre, &objective))
+                })?;
+                r.iterations += coarse_iterations;
+                window = Some(w);
+                r
+            }
             TrackAssociation::Projective => {
                 let icp_target = IcpTarget {
                     cloud: target,
@@ -594,8 +733,13 @@ impl Tracker {
             }
         };
         let camera_from_segment = result.target_from_source;
-        let mut quality = self.quality(&camera_from_segment, target, target_normals, intrinsics);
-        quality.fitness = result.fitness;
+        let mut quality = match &window {
+            Some(w) => self.window_quality(&camera_from_segment, w),
+            None => Quality {
+                fitness: result.fitness,
+                ..self.quality(&camera_from_segment, target, target_normals, intrinsics)
+            },
+        };
         quality.inlier_rmse_m = result.inlier_rmse_m;
         let iterations = result.iterations;
 
@@ -775,6 +919,256 @@ impl Tracker {
             ..Quality::default()
         }
     }
+}
+
+impl Tracker {
+    fn objective(&self) -> Objective {
+        let a = self.params.max_normal_angle_rad;
+        Objective {
+            tangential_weight: self.params.tangential_weight,
+            huber_m: self.params.huber_m,
+            min_normal_cos: a.cos(),
+            max_facing_cos: -MAX_INCIDENCE_RAD.cos(),
+        }
+    }
+
+    /// Tight inliers and occlusion at the final pose, by the window association itself.
+    fn window_quality(&self, camera_from_segment: &Isometry3<f64>, target: &WindowTarget<'_>) -> Quality {
+        let rows = pose_rows_f32(camera_from_segment);
+        let tol = self.params.inlier_distance_m;
+        let objective = self.objective();
+        // [near, paired, tight, occluded]: near counts a partner within the correspondence
+        // distance whatever its normal (overlap); paired also agrees in normal and facing.
+        let [near, paired, tight, occluded] = self
+            .model
+            .par_chunks(256)
+            .zip(self.model_normals.par_chunks(256))
+            .map(|(chunk, normals)| {
+                let mut c = [0usize; 4];
+                for (p, nm) in chunk.iter().zip(normals) {
+                    let m = transform(&rows, p);
+                    match target.partner(m) {
+                        Ok(_) => c[0] += 1,
+                        Err(NoPartner::Far { nearer: true }) => c[3] += 1,
+                        Err(_) => {}
+                    }
+                    if let Ok(Partner { q, n }) = target.pair(m, rotate(&rows, nm), &objective) {
+                        c[1] += 1;
+                        let d = [m[0] - q[0], m[1] - q[1], m[2] - q[2]];
+                        if (d[0] * n[0] + d[1] * n[1] + d[2] * n[2]).abs() <= tol {
+                            c[2] += 1;
+                        }
+                    }
+                }
+                c
+            })
+            .reduce(|| [0; 4], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]]);
+        Quality {
+            fitness: near as f64 / self.model.len() as f64,
+            inlier_ratio: if paired > 0 { tight as f64 / paired as f64 } else { 0.0 },
+            occluded_ratio: occluded as f64 / self.model.len() as f64,
+            ..Quality::default()
+        }
+    }
+}
+
+/// The organised live frame as the window association sees it: positions, normals, the
+/// pixel grid and the region where partners may be taken.
+struct WindowTarget<'a> {
+    cloud: &'a Cloud,
+    normals: &'a [Point3],
+    k: KF32,
+    roi: PixelRect,
+    radius_px: i64,
+    max_d2: f32,
+}
+
+/// The partner of one model point: the target point and its normal, in the camera frame.
+struct Partner {
+    q: Point3,
+    n: Point3,
+}
+
+/// Why a model point has no partner.
+enum NoPartner {
+    /// Nothing with a normal in the window within the correspondence distance; `nearer`
+    /// when the pixel it projects to shows a surface in front of it (occlusion).
+    Far { nearer: bool },
+    /// Projects outside the region (or behind the camera).
+    Outside,
+    /// The model point's surface faces away from the camera at this pose.
+    BackFacing,
+    /// The nearest point's surface is not the model point's (normals disagree).
+    Incompatible,
+}
+
+impl WindowTarget<'_> {
+    /// The partner of the model point `m` with normal `nm` (both in the camera frame), or why
+    /// it has none.
+    #[inline]
+    fn pair(&self, m: Point3, nm: Point3, objective: &Objective) -> Result<Partner, NoPartner> {
+        let facing = if is_finite(&nm) {
+            let l = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+            (nm[0] * m[0] + nm[1] * m[1] + nm[2] * m[2]) / l
+        } else {
+            -1.0
+        };
+        if facing > objective.max_facing_cos {
+            return Err(NoPartner::BackFacing);
+        }
+        let partner = self.partner(m)?;
+        if is_finite(&nm) {
+            let n = partner.n;
+            if nm[0] * n[0] + nm[1] * n[1] + nm[2] * n[2] < objective.min_normal_cos {
+                return Err(NoPartner::Incompatible);
+            }
+        }
+        Ok(partner)
+    }
+
+    /// Nearest target point (3D distance) among the pixels within `radius_px` of where `m`
+    /// projects: the pixel grid is the spatial index, and near convergence the true nearest
+    /// neighbour lies within a few pixels of the projection.
+    #[inline]
+    fn partner(&self, m: Point3) -> Result<Partner, NoPartner> {
+        if !(m[2] > 0.0) {
+            return Err(NoPartner::Outside);
+        }
+        let u = (self.k.fx * m[0] / m[2] + self.k.cx + 0.5).floor();
+        let v = (self.k.fy * m[1] / m[2] + self.k.cy + 0.5).floor();
+        let (r0, c0) = (self.roi.v0 as f32, self.roi.u0 as f32);
+        let (r1, c1) = ((self.roi.v0 + self.roi.height) as f32, (self.roi.u0 + self.roi.width) as f32);
+        let rad = self.radius_px as f32;
+        if !(u >= c0 - rad && u < c1 + rad && v >= r0 - rad && v < r1 + rad) {
+            return Err(NoPartner::Outside);
+        }
+        let (u, v) = (u as i64, v as i64);
+        let w = self.cloud.width as i64;
+        let (ulo, uhi) = ((u - self.radius_px).max(self.roi.u0 as i64), (u + self.radius_px).min(c1 as i64 - 1));
+        let (vlo, vhi) = ((v - self.radius_px).max(self.roi.v0 as i64), (v + self.radius_px).min(r1 as i64 - 1));
+        let mut best = (f32::INFINITY, 0usize);
+        for vv in vlo..=vhi {
+            let row = (vv * w) as usize;
+            for uu in ulo..=uhi {
+                let j = row + uu as usize;
+                let q = self.cloud.points[j];
+                let d = [m[0] - q[0], m[1] - q[1], m[2] - q[2]];
+                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                // NaN compares false: pixels without depth never win.
+                if d2 < best.0 && is_finite(&self.normals[j]) {
+                    best = (d2, j);
+                }
+            }
+        }
+        if best.0 <= self.max_d2 {
+            return Ok(Partner { q: self.cloud.points[best.1], n: self.normals[best.1] });
+        }
+        let nearer = (0..self.cloud.width as i64).contains(&u)
+            && (0..self.cloud.height as i64).contains(&v)
+            && self.cloud.points[(v * w + u) as usize][2] < m[2];
+        Err(NoPartner::Far { nearer })
+    }
+}
+
+/// The per-pair weighting of the tracker's objective.
+#[derive(Debug, Clone, Copy)]
+struct Objective {
+    /// Weight of the tangential (in-plane) point-to-point residual against the
+    /// point-to-plane one.
+    tangential_weight: f64,
+    /// Huber threshold of the point-to-plane residual, metres.
+    huber_m: f64,
+    /// Least cosine between model and target normal of a pair.
+    min_normal_cos: f32,
+    /// Model points with `normal · view_ray` above this face away (the ray points from the
+    /// camera to the point, so face-on is -1).
+    max_facing_cos: f32,
+}
+
+/// Rotate a normal by the rotation part of a row-major 3x4 pose.
+#[inline]
+fn rotate(r: &[[f32; 4]; 3], n: &Point3) -> Point3 {
+    [
+        r[0][0] * n[0] + r[0][1] * n[1] + r[0][2] * n[2],
+        r[1][0] * n[0] + r[1][1] * n[1] + r[1][2] * n[2],
+        r[2][0] * n[0] + r[2][1] * n[1] + r[2][2] * n[2],
+    ]
+}
+
+#[inline]
+fn huber_weight(r: f64, delta: f64) -> f64 {
+    let a = r.abs();
+    if a <= delta { 1.0 } else { delta / a }
+}
+
+/// Add `w * (j·x + r)^2` with `j = [p x n, n]` to the normal equations, the convention of
+/// `IcpSums::add_pair` (the step applies on the left, about the centre).
+#[inline]
+fn add_row(s: &mut IcpSums, p: [f64; 3], n: [f64; 3], r: f64, w: f64) {
+    let j = [p[1] * n[2] - p[2] * n[1], p[2] * n[0] - p[0] * n[2], p[0] * n[1] - p[1] * n[0], n[0], n[1], n[2]];
+    let mut k = 0;
+    for (a, ja) in j.iter().enumerate() {
+        let wa = w * ja;
+        for jb in &j[a..] {
+            s.ata[k] += wa * jb;
+            k += 1;
+        }
+        s.atb[a] -= wa * r;
+    }
+}
+
+/// Two unit vectors spanning the plane normal to the unit `n`.
+#[inline]
+fn tangent_basis(n: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+    // Cross with the axis least aligned with n: never degenerate.
+    let a = if n[0].abs() < 0.6 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let t1 = [n[1] * a[2] - n[2] * a[1], n[2] * a[0] - n[0] * a[2], n[0] * a[1] - n[1] * a[0]];
+    let l = (t1[0] * t1[0] + t1[1] * t1[1] + t1[2] * t1[2]).sqrt();
+    let t1 = [t1[0] / l, t1[1] / l, t1[2] / l];
+    let t2 = [n[1] * t1[2] - n[2] * t1[1], n[2] * t1[0] - n[0] * t1[2], n[0] * t1[1] - n[1] * t1[0]];
+    (t1, t2)
+}
+
+/// Normal-equation sums of the objective over the model at `target_from_model`, coordinates
+/// relative to `centre` (what `surrogate_compute::icp::run` asks of a reduction).
+fn window_sums(
+    model: &[Point3],
+    model_normals: &[Point3],
+    target: &WindowTarget<'_>,
+    target_from_model: &Isometry3<f64>,
+    centre: &Vector3<f64>,
+    objective: &Objective,
+) -> IcpSums {
+    let rows = pose_rows_f32(target_from_model);
+    model
+        .par_chunks(256)
+        .zip(model_normals.par_chunks(256))
+        .map(|(chunk, normals)| {
+            let mut s = IcpSums::default();
+            for (p, nm) in chunk.iter().zip(normals) {
+                let m = transform(&rows, p);
+                let Ok(Partner { q, n }) = target.pair(m, rotate(&rows, nm), objective) else { continue };
+                let pr = [m[0] as f64 - centre.x, m[1] as f64 - centre.y, m[2] as f64 - centre.z];
+                let d = [(m[0] - q[0]) as f64, (m[1] - q[1]) as f64, (m[2] - q[2]) as f64];
+                let n = [n[0] as f64, n[1] as f64, n[2] as f64];
+                s.count += 1;
+                s.sse += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let rn = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+                add_row(&mut s, pr, n, rn, huber_weight(rn, objective.huber_m));
+                if objective.tangential_weight > 0.0 {
+                    let (t1, t2) = tangent_basis(n);
+                    for t in [t1, t2] {
+                        let rt = d[0] * t[0] + d[1] * t[1] + d[2] * t[2];
+                        add_row(&mut s, pr, t, rt, objective.tangential_weight);
+                    }
+                }
+            }
+            s
+        })
+        .reduce(IcpSums::default, |mut a, b| {
+            a.merge(&b);
+            a
+        })
 }
 
 /// Per-frame fit figures gathered before the state is decided.

@@ -11,7 +11,7 @@ use surrogate_compute::normals::NormalParams;
 use surrogate_compute::{BackendChoice, Cloud, DepthImage, Engine, Intrinsics, Kernels, Plane, Point3};
 use surrogate_perception::segmentation::{
     PixelRect, SegmentationError, SelectOp, Selection, SuggestParams, Suggestion, SuggestionCursor, ViewCamera,
-    suggest_segments,
+    normals_for_selection, suggest_segments,
 };
 use surrogate_sim::{MechanismKind, RenderedFrame, Renderer, Scene, VirtualKinect};
 
@@ -197,20 +197,22 @@ fn invalid_rectangles_views_and_clouds_name_the_field() {
     // Suggestions: empty selection, mismatched normals, bad parameters.
     let normals = cpu().normals_organized(&cloud, &NormalParams::default()).expect("normals");
     let p = SuggestParams::default();
-    assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals, &sel, &p)), "selection");
+    assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals, None, &sel, &p)), "selection");
     sel.apply(SelectOp::Add, &ok, &view, &cloud).expect("add");
-    assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals[1..], &sel, &p)), "normals");
+    assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals[1..], None, &sel, &p)), "normals");
     for (bad, field) in [
         (SuggestParams { distance_threshold_m: 0.0, ..p }, "distance_threshold_m"),
         (SuggestParams { hypotheses: 0, ..p }, "hypotheses"),
         (SuggestParams { normal_max_angle_rad: f64::NAN, ..p }, "normal_max_angle_rad"),
         (SuggestParams { cluster_gap_px: 0, ..p }, "cluster_gap_px"),
         (SuggestParams { min_cluster_points: 1, ..p }, "min_cluster_points"),
+        (SuggestParams { colour_max_angle_rad: -0.1, ..p }, "colour_max_angle_rad"),
+        (SuggestParams { absorb_slab_m: f32::NAN, ..p }, "absorb_slab_m"),
     ] {
-        assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals, &sel, &bad)), field);
+        assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals, None, &sel, &bad)), field);
     }
     // A nearly-empty selection gives no suggestion, not an error.
-    let s = suggest_segments(cpu(), &cloud, &normals, &sel, &p).expect("small selection");
+    let s = suggest_segments(cpu(), &cloud, &normals, None, &sel, &p).expect("small selection");
     assert!(s.is_empty(), "25 points are below min_cluster_points");
 }
 
@@ -253,13 +255,52 @@ fn two_planes_in_one_selection_come_back_as_two_ranked_suggestions() {
     let mut sel = Selection::for_cloud(&cloud);
     sel.apply(SelectOp::Add, &px_rect(2, 2, 61, 45), &ViewCamera::sensor(k), &cloud).expect("add");
     let params = SuggestParams { min_cluster_points: 20, ..SuggestParams::default() };
-    let s = suggest_segments(cpu(), &cloud, &normals, &sel, &params).expect("suggest");
+    let s = suggest_segments(cpu(), &cloud, &normals, None, &sel, &params).expect("suggest");
     assert!(s.len() >= 2, "{} suggestions", s.len());
     let truth: Vec<u32> = (0..cloud.len() as u32).filter(|&i| panel(i % k.width, i / k.width)).collect();
     assert_eq!(iou(&s[0].indices, &truth), 1.0, "the panel ranks first, exactly");
     assert!(s[0].score > s[1].score && s[1].border_fraction > 0.5, "the wall behind is cut by the rectangle");
     assert!((s[0].plane.d - 0.8).abs() < 1e-4 && s[0].rms_m < 1e-4);
     assert!((s[0].diameter_m - 0.8 * (39f64.powi(2) + 29f64.powi(2)).sqrt() / 200.0).abs() < 0.003);
+}
+
+#[test]
+fn one_plane_of_two_colours_comes_back_as_two_parts() {
+    // A flat wall whose left half is green and right half is brown: one plane, two parts
+    // (a drawer front flush with its cabinet). Shading of each half by 0.5 in a band must
+    // not split it: shading scales a colour, the test compares hue.
+    let k = Intrinsics { fx: 200.0, fy: 200.0, ..K_SMALL };
+    let cloud = synthetic_cloud(&k, |_, _| 1.0);
+    let normals = cpu().normals_organized(&cloud, &NormalParams::default()).expect("normals");
+    let mut rgb = Vec::with_capacity(3 * cloud.len());
+    let mut rng = Pcg64::seed_from_u64(5);
+    for v in 0..k.height {
+        for u in 0..k.width {
+            let base = if u < 32 { [120.0, 160.0, 90.0] } else { [205.0, 180.0, 135.0] };
+            let shade = if (20..28).contains(&v) { 0.5 } else { 1.0 };
+            for c in base {
+                let noisy: f64 = c * shade + rng.random_range(-3.0..3.0);
+                rgb.push(noisy.round().clamp(0.0, 255.0) as u8);
+            }
+        }
+    }
+    let mut sel = Selection::for_cloud(&cloud);
+    sel.apply(SelectOp::Add, &px_rect(0, 0, 63, 47), &ViewCamera::sensor(k), &cloud).expect("add");
+    let params = SuggestParams { min_cluster_points: 20, ..SuggestParams::default() };
+    let left: Vec<u32> = (0..cloud.len() as u32).filter(|&i| i % k.width < 32).collect();
+    let right: Vec<u32> = (0..cloud.len() as u32).filter(|&i| i % k.width >= 32).collect();
+    let s = suggest_segments(cpu(), &cloud, &normals, Some(&rgb), &sel, &params).expect("suggest");
+    assert_eq!(s.len(), 2, "two parts: {:?}", s.iter().map(|s| s.indices.len()).collect::<Vec<_>>());
+    let best = |truth: &[u32]| s.iter().map(|x| iou(&x.indices, truth)).fold(0.0, f64::max);
+    assert!(best(&left) == 1.0 && best(&right) == 1.0, "{} {}", best(&left), best(&right));
+    // Without colour, or with the test off, it is one plane and one part.
+    let s = suggest_segments(cpu(), &cloud, &normals, None, &sel, &params).expect("suggest");
+    assert_eq!(s.len(), 1);
+    let off = SuggestParams { colour_max_angle_rad: 0.0, ..params };
+    let s = suggest_segments(cpu(), &cloud, &normals, Some(&rgb), &sel, &off).expect("suggest");
+    assert_eq!(s.len(), 1);
+    // A colour buffer of the wrong size is rejected, naming it.
+    assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals, Some(&rgb[3..]), &sel, &params)), "rgb");
 }
 
 // ---------------------------------------------------------------- the simulated busy box
@@ -397,7 +438,7 @@ fn rough_rect(pixels: &[u32], width: u32, height: u32, factor: f64) -> PixelRect
 /// select): counted and printed.
 const MIN_TRUTH_PIXELS: usize = 150;
 
-fn busy_box_accuracy(k: &dyn Kernels) {
+fn busy_box_accuracy(k: &dyn Kernels, required_fraction: f64) {
     let layouts: Vec<u64> = match size_of(k) {
         Size::Full => (0..12).collect(),
         Size::Small => vec![0, 5],
@@ -415,9 +456,48 @@ fn busy_box_accuracy(k: &dyn Kernels) {
             let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
             let mut sel = Selection::for_cloud(&f.cloud);
             sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
-            let params = SuggestParams { seed: layout, ..SuggestParams::default() };
-            let s = suggest_segments(k, &f.cloud, &f.normals, &sel, &params).expect("suggest");
+            let mut params = SuggestParams { seed: layout, ..SuggestParams::default() };
+            if std::env::var("SEG_NO_ABSORB").is_ok() {
+                params.absorb_slab_m = 0.0;
+            }
+            if std::env::var("SEG_NO_BAND").is_ok() {
+                params.edge_band_px = 0;
+            }
+            let s = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &params).expect("suggest");
             let best = s.first().map_or(0.0, |s| iou(&s.indices, &truth));
+            // SEG_DEBUG=1 prints every case; SEG_DEBUG_DIR=DIR also writes a PPM per case
+            // (green: right, red: missed, blue: extra).
+            if std::env::var("SEG_DEBUG").is_ok() {
+                let any = s.iter().map(|s| iou(&s.indices, &truth)).fold(0.0, f64::max);
+                let first = s.first().map(|s| s.indices.clone()).unwrap_or_default();
+                let set: std::collections::HashSet<u32> = truth.iter().copied().collect();
+                let inter = first.iter().filter(|i| set.contains(i)).count();
+                if let Ok(dir) = std::env::var("SEG_DEBUG_DIR") {
+                    let set_s: std::collections::HashSet<u32> = first.iter().copied().collect();
+                    let mut img = Vec::with_capacity(f.frame.rgb.len());
+                    for i in 0..(f.cloud.width * f.cloud.height) {
+                        let (t, g) = (set.contains(&i), set_s.contains(&i));
+                        let c = &f.frame.rgb[3 * i as usize..3 * i as usize + 3];
+                        img.extend_from_slice(&match (t, g) {
+                            (true, true) => [0, 200, 0],
+                            (true, false) => [255, 0, 0],
+                            (false, true) => [0, 80, 255],
+                            _ => [c[0] / 3, c[1] / 3, c[2] / 3],
+                        });
+                    }
+                    let mut out = format!("P6\n{} {}\n255\n", f.cloud.width, f.cloud.height).into_bytes();
+                    out.extend_from_slice(&img);
+                    std::fs::write(format!("{dir}/{:?}_{layout}.ppm", m.kind), out).expect("write debug image");
+                }
+                println!(
+                    "{:?} layout {layout}: truth {} best {} prec {:.2} rec {:.2} iou {best:.3} any {any:.3}",
+                    m.kind,
+                    truth.len(),
+                    first.len(),
+                    inter as f64 / first.len().max(1) as f64,
+                    inter as f64 / truth.len() as f64
+                );
+            }
             by_kind.entry(format!("{:?}", m.kind)).or_default().push(best);
         }
     }
@@ -443,7 +523,7 @@ fn busy_box_accuracy(k: &dyn Kernels) {
         assert!(all.len() >= 60, "only {} cases", all.len());
         assert_eq!(by_kind.len(), 7, "every mechanism kind is tested: {:?}", by_kind.keys());
     }
-    assert!(pass as f64 >= 0.9 * all.len() as f64, "{pass} of {} cases reach IoU 0.85", all.len());
+    assert!(pass as f64 >= required_fraction * all.len() as f64, "{pass} of {} cases reach IoU 0.85", all.len());
 }
 
 /// Two visible faces of the soda box never come back in one suggestion.
@@ -461,7 +541,8 @@ fn box_faces_never_merge(k: &dyn Kernels) {
         let rect = rough_rect(&pixels, f.cloud.width, f.cloud.height, 1.5);
         let mut sel = Selection::for_cloud(&f.cloud);
         sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
-        let s = suggest_segments(k, &f.cloud, &f.normals, &sel, &SuggestParams::default()).expect("suggest");
+        let s = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &SuggestParams::default())
+            .expect("suggest");
         let cover = |sug: &Suggestion, face: &[u32]| {
             let set: std::collections::HashSet<u32> = sug.indices.iter().copied().collect();
             face.iter().filter(|i| set.contains(i)).count() as f64 / face.len() as f64
@@ -487,10 +568,36 @@ fn suggestions_are_reproducible(k: &dyn Kernels) {
     let mut sel = Selection::for_cloud(&f.cloud);
     sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
     let p = SuggestParams { seed: 11, ..SuggestParams::default() };
-    let a = suggest_segments(k, &f.cloud, &f.normals, &sel, &p).expect("a");
-    let b = suggest_segments(k, &f.cloud, &f.normals, &sel, &p).expect("b");
+    let a = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &p).expect("a");
+    let b = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &p).expect("b");
     assert!(!a.is_empty());
     assert_eq!(a, b);
+}
+
+/// Normals computed for the selection only equal the full frame's there, NaN elsewhere.
+fn selection_normals_match_full_frame(k: &dyn Kernels) {
+    let f = sim_frame(k, 0);
+    let truth = truth_set(&f, "lever", MechanismKind::Lever);
+    let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
+    let mut sel = Selection::for_cloud(&f.cloud);
+    sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+    // A second rectangle at the image corner: the crop reaches the border.
+    sel.apply(SelectOp::Add, &px_rect(0, 0, 20, 10), &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud)
+        .expect("select");
+    let roi = normals_for_selection(k, &f.cloud, &sel, &NormalParams::default()).expect("roi normals");
+    assert_eq!(roi.len(), f.normals.len());
+    let same = |a: &Point3, b: &Point3| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let mut checked = 0;
+    for i in sel.indices() {
+        assert!(same(&roi[i as usize], &f.normals[i as usize]), "pixel {i}");
+        checked += usize::from(roi[i as usize][0].is_finite());
+    }
+    assert!(checked > 1000, "{checked} finite normals compared");
+    let far = (f.cloud.height - 1) * f.cloud.width + f.cloud.width - 1;
+    assert!(roi[far as usize][0].is_nan(), "outside the box stays NaN");
+    let empty = Selection::for_cloud(&f.cloud);
+    let none = normals_for_selection(k, &f.cloud, &empty, &NormalParams::default()).expect("empty");
+    assert!(none.iter().all(|n| n[0].is_nan()));
 }
 
 macro_rules! per_backend {
@@ -504,21 +611,37 @@ macro_rules! per_backend {
     };
 }
 
-per_backend!(box_faces_never_merge, suggestions_are_reproducible);
+per_backend!(box_faces_never_merge, suggestions_are_reproducible, selection_normals_match_full_frame);
 
-// Issue 4's IoU target (>= 0.85 in 90% of cases) is not met yet: 31 of 84
-// cases on the CPU (soda box 12/12, flap 7, drawer 7, lever 5, faucet, valve
-// and steering wheel 0: one plane does not cover a torus rim with spokes).
+// Issue 4's IoU target (>= 0.85 in 90% of cases) is not met yet: 72 of 84 cases (86%) on
+// the CPU. By kind: lever, faucet, soda box 12/12, drawer 11, steering wheel 10, valve 9 (one
+// valve hidden behind the soda box, whose top ranks first), box flap 6 (an open flap takes
+// in the band of the box wall below it that lies within the distance threshold, in nearly
+// the same colour). The floor tests below keep what is reached; the target tests stay
+// ignored until it is met.
 #[test]
-#[ignore = "issue 4 target not met yet: 31/84 cases reach IoU 0.85 (90% needed)"]
-fn busy_box_accuracy_cpu() {
-    busy_box_accuracy(cpu())
+#[ignore = "issue 4 target not met yet: 72/84 cases (86%) reach IoU 0.85, 90% needed"]
+fn busy_box_accuracy_target_cpu() {
+    busy_box_accuracy(cpu(), 0.9)
 }
 
 #[test]
 #[ignore = "issue 4 target not met yet (as on the CPU)"]
-fn busy_box_accuracy_gpu() {
+fn busy_box_accuracy_target_gpu() {
     if let Some(b) = gpu() {
-        busy_box_accuracy(b)
+        busy_box_accuracy(b, 0.9)
+    }
+}
+
+/// What is reached now, with a little room for the seeds' spread: a regression guard.
+#[test]
+fn busy_box_accuracy_floor_cpu() {
+    busy_box_accuracy(cpu(), 0.82)
+}
+
+#[test]
+fn busy_box_accuracy_floor_gpu() {
+    if let Some(b) = gpu() {
+        busy_box_accuracy(b, 0.75)
     }
 }

@@ -191,13 +191,11 @@ fn lever_turning(k: &dyn Kernels, frames: usize) {
 }
 
 #[test]
-#[ignore = "issue 4 target not met yet: median rotation error 0.73 deg > 0.5 deg (rotation about the bar's own normal is weakly constrained by point-to-plane ICP)"]
 fn lever_turning_at_30_deg_per_s_cpu() {
     lever_turning(cpu(), 48);
 }
 
 #[test]
-#[ignore = "issue 4 target not met yet (as the CPU case); also slow on lavapipe"]
 fn lever_turning_at_30_deg_per_s_gpu() {
     if let Some(k) = gpu() {
         // Short: lavapipe on a 2-core CI machine is slow.
@@ -205,8 +203,33 @@ fn lever_turning_at_30_deg_per_s_gpu() {
     }
 }
 
+/// Ten seconds of the lever swinging between -0.6 and 0.6 rad at 30 deg/s (four sweeps,
+/// three reversals), as the service tracks it (normals around the predicted footprint).
+fn lever_swinging_for_ten_seconds(seed: u64) {
+    let sweep = 1.2;
+    let q: Vec<f64> = (0..300)
+        .map(|i| {
+            let s = (LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ) % (2.0 * sweep);
+            if s <= sweep { -0.6 + s } else { 0.6 - (s - sweep) }
+        })
+        .collect();
+    let seq = render_sequence(Scene::default_busy_box(), "lever", &q, seed);
+    let run = track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi);
+    assert_accurate(&run, &format!("lever swinging for 10 s, seed {seed}"), 0.002, 0.5);
+}
+
 #[test]
-#[ignore = "issue 4: written for projective association; the default is now nearest neighbour in the ROI"]
+fn lever_swinging_for_ten_seconds_seed_17() {
+    lever_swinging_for_ten_seconds(17);
+}
+
+#[test]
+#[ignore = "issue 4 target not met: median rotation error 0.69 deg > 0.5 (0.55 mm) over 300 frames; roll about the bar's own length wanders by 1-2 deg; seed 17 passes at 0.46"]
+fn lever_swinging_for_ten_seconds_seed_42() {
+    lever_swinging_for_ten_seconds(42);
+}
+
+#[test]
 fn roi_normals_track_like_full_frame_normals() {
     let seq = lever_sequence();
     let full = track(cpu(), seq, 12, TrackerParams::default(), Normals::FullFrame);
@@ -218,22 +241,30 @@ fn roi_normals_track_like_full_frame_normals() {
     }
 }
 
+/// The lever of a random layout turning at 30 deg/s for 30 frames.
+fn lever_in_random_layout(seed: u64) {
+    let scene = Scene::random_busy_box(seed);
+    let (lo, hi) = {
+        let m = scene.mechanism("lever").expect("lever");
+        (m.joint.lower, m.joint.upper)
+    };
+    let start = (lo + 0.05).max(-0.5);
+    let q: Vec<f64> =
+        (0..30).map(|i| (start + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ).min(hi - 0.01)).collect();
+    let seq = render_sequence(scene, "lever", &q, 7 + seed);
+    let run = track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi);
+    assert_accurate(&run, &format!("lever, random layout {seed}"), 0.002, 0.5);
+}
+
 #[test]
-#[ignore = "issue 4 target not met yet: rotation error 0.42-0.57 deg median"]
-fn lever_in_random_layouts() {
-    for seed in [3u64, 11] {
-        let scene = Scene::random_busy_box(seed);
-        let (lo, hi) = {
-            let m = scene.mechanism("lever").expect("lever");
-            (m.joint.lower, m.joint.upper)
-        };
-        let start = (lo + 0.05).max(-0.5);
-        let q: Vec<f64> =
-            (0..30).map(|i| (start + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ).min(hi - 0.01)).collect();
-        let seq = render_sequence(scene, "lever", &q, 7 + seed);
-        let run = track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi);
-        assert_accurate(&run, &format!("lever, random layout {seed}"), 0.002, 0.5);
-    }
+fn lever_in_random_layout_3() {
+    lever_in_random_layout(3);
+}
+
+#[test]
+#[ignore = "issue 4 target not met: median rotation error 0.68 deg > 0.5 (0.86 mm); roll about the bar's own length is constrained only by the narrow bar's width"]
+fn lever_in_random_layout_11() {
+    lever_in_random_layout(11);
 }
 
 #[test]
@@ -248,7 +279,6 @@ fn drawer_sliding_at_5_cm_per_s() {
 }
 
 #[test]
-#[ignore = "issue 4: static valve drifts 0.39 deg median, test asks 0.2 deg"]
 fn static_part_stays_at_identity() {
     let seq = render_sequence(Scene::default_busy_box(), "valve", &[0.0; 10], 9);
     let run = track(cpu(), &seq, 10, TrackerParams::default(), Normals::Roi);
@@ -260,7 +290,6 @@ fn static_part_stays_at_identity() {
 
 /// Frames 0..10 of the turning lever, then the lever snapped 0.9 rad away and kept turning.
 #[test]
-#[ignore = "issue 4: fails in the test itself (line 267), not yet investigated"]
 fn jump_loses_the_track_for_good() {
     let mut q: Vec<f64> = (0..10).map(|i| -0.5 + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ).collect();
     q.extend((0..10).map(|i| 0.3 + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ));
@@ -274,10 +303,12 @@ fn jump_loses_the_track_for_good() {
     assert!(lost_at <= 10 + params.grace_frames as usize, "lost only at frame {lost_at}: {states:?}");
     assert!(states[lost_at..].iter().all(|s| *s == TrackState::Lost), "lost stays lost: {states:?}");
     assert!(states[10..lost_at].iter().all(|s| *s == TrackState::Degraded), "{states:?}");
-    // Held, never snapped onto something else: the pose is the last good one.
+    // Held, never snapped onto something else: the pose is the last good one (re-expressed
+    // through the unchanged base_from_camera, so equal up to rounding).
     let last_good = run.updates[9].camera_from_segment;
     for u in &run.updates[10..] {
-        assert_eq!(u.camera_from_segment, last_good, "frame {}", u.sequence);
+        let d = last_good.inverse() * u.camera_from_segment;
+        assert!(d.translation.vector.norm() < 1e-9 && d.rotation.angle() < 1e-9, "frame {}: {d:?}", u.sequence);
         assert!(u.reason.is_some());
     }
 }
@@ -305,7 +336,6 @@ fn frames_of_another_scene_lose_the_track() {
 }
 
 #[test]
-#[ignore = "issue 4: not yet investigated"]
 fn one_blank_frame_degrades_then_recovers() {
     let seq = lever_sequence();
     let mut tracker = Tracker::new(&seq.model, TrackerParams::default()).expect("tracker");
@@ -326,7 +356,6 @@ fn one_blank_frame_degrades_then_recovers() {
 }
 
 #[test]
-#[ignore = "issue 4 target not met yet: rotation error above 0.5 deg"]
 fn hold_prediction_also_tracks() {
     let seq = lever_sequence();
     let params = TrackerParams { prediction: Prediction::Hold, ..TrackerParams::default() };
@@ -351,6 +380,12 @@ fn invalid_input_names_the_field() {
     assert_eq!(field(Tracker::new(&seq.model, bad)), Some("voxel_leaf_m"));
     let bad = TrackerParams { max_iterations: 0, ..TrackerParams::default() };
     assert_eq!(field(Tracker::new(&seq.model, bad)), Some("max_iterations"));
+    let bad = TrackerParams { tangential_weight: f64::NAN, ..TrackerParams::default() };
+    assert_eq!(field(Tracker::new(&seq.model, bad)), Some("tangential_weight"));
+    let bad = TrackerParams { window_radius_px: 0, ..TrackerParams::default() };
+    assert_eq!(field(Tracker::new(&seq.model, bad)), Some("window_radius_px"));
+    let bad = TrackerParams { huber_m: 0.0, ..TrackerParams::default() };
+    assert_eq!(field(Tracker::new(&seq.model, bad)), Some("huber_m"));
 
     let mut tracker = Tracker::new(&seq.model, TrackerParams::default()).expect("tracker");
     let f = &seq.frames[0];

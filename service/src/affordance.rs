@@ -26,7 +26,6 @@ pub struct SelectionSession {
     pub frame: Arc<Frame>,
     pub intrinsics: Intrinsics,
     pub cloud: Arc<Cloud>,
-    pub normals: Option<Arc<Vec<Point3>>>,
     pub selection: Selection,
     pub suggestions: Option<SuggestionCursor>,
 }
@@ -157,7 +156,6 @@ pub async fn select(api: &PerceptionApi, req: SelectRequest) -> Result<SelectRes
             intrinsics,
             selection: Selection::for_cloud(&cloud),
             cloud: Arc::new(cloud),
-            normals: None,
             suggestions: None,
         };
         api.sessions().insert(session)
@@ -220,16 +218,17 @@ pub async fn suggest_segments(
                 format!("selection {id} is empty: add a rectangle first"),
             ));
         }
-        let normals = match &s.normals {
-            Some(n) => Arc::clone(n),
-            None => {
-                let n = Arc::new(engine.normals_organized(&s.cloud, &NormalParams::default())?);
-                s.normals = Some(Arc::clone(&n));
-                n
-            }
+        // Normals of the selected pixels only: at 640x480 the full frame's cost several times
+        // the suggestions.
+        let normals =
+            seg::normals_for_selection(&engine, &s.cloud, &s.selection, &NormalParams::default()).map_err(seg_error)?;
+        let frame = Arc::clone(&s.frame);
+        let rgb = match &frame.payload {
+            Payload::Rgbd { rgb, .. } => rgb.as_deref(),
+            Payload::Cloud { .. } => None,
         };
         let suggestions =
-            seg::suggest_segments(&engine, &s.cloud, &normals, &s.selection, &params).map_err(seg_error)?;
+            seg::suggest_segments(&engine, &s.cloud, &normals, rgb, &s.selection, &params).map_err(seg_error)?;
         let encoded = suggestions.iter().map(encode_suggestion).collect();
         s.suggestions = Some(SuggestionCursor::new(suggestions));
         Ok(SuggestSegmentsResponse {
@@ -281,7 +280,7 @@ use nalgebra::{Point3 as NPoint3, Unit, Vector3 as NVector3};
 use surrogate_imgproc::{CannyParams, canny_rgb8};
 use surrogate_perception::articulation::{self, ArticulationParams, JointClass as AClass, PoseSample};
 use surrogate_perception::fitting::{
-    self, CircleMethod as FMethod, EdgePixel, JointKind as FKind, LinkParams, ModelFitParams, SegmentInfo,
+    self, CircleMethod as FMethod, EdgeLiftParams, FitError, JointKind as FKind, LinkParams, ModelFitParams,
 };
 use surrogate_perception::tracking::{TrackState as TState, Tracker, TrackerParams};
 use surrogate_proto::v1::{
@@ -291,10 +290,6 @@ use surrogate_proto::v1::{
 use tokio::sync::{broadcast, mpsc};
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
-
-/// Edge pixels this far outside the segment still count: Canny puts a
-/// part's outline on either side of its boundary.
-const EDGE_MARGIN_PX: i64 = 3;
 
 fn nv(v: &NVector3<f64>) -> Vector3 {
     wire::vector3([v.x, v.y, v.z])
@@ -341,66 +336,31 @@ pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> 
                 s.frame.id
             )));
         };
-        let (w, h) = (depth.width as i64, depth.height as i64);
         let mask = canny_rgb8(rgb, depth.width, depth.height, &CannyParams::default())
             .map_err(|e| ServiceError::Task(e.to_string()))?;
-        // Edges within EDGE_MARGIN_PX of the segment.
-        let mut near = vec![false; (w * h) as usize];
-        for &i in &indices {
-            let (u, v) = ((i as i64) % w, (i as i64) / w);
-            for dv in -EDGE_MARGIN_PX..=EDGE_MARGIN_PX {
-                for du in -EDGE_MARGIN_PX..=EDGE_MARGIN_PX {
-                    let (uu, vv) = (u + du, v + dv);
-                    if uu >= 0 && vv >= 0 && uu < w && vv < h {
-                        near[(vv * w + uu) as usize] = true;
-                    }
-                }
-            }
-        }
-        let mut masked = mask.clone();
-        for (m, n) in masked.data.iter_mut().zip(&near) {
-            if !n {
-                *m = 0;
-            }
-        }
-        let edge_points = engine.project_edges(&masked, depth, &s.intrinsics)?;
-        // An edge on a silhouette belongs to the nearer surface, but its own
-        // pixel may hold the background's depth: take the nearest point in a
-        // small window, so a rim's edge is not split between rim and wall.
-        let edges: Vec<EdgePixel> = edge_points
-            .iter()
-            .map(|e| EdgePixel { u: e.u, v: e.v, point_in_camera_m: nearest_in_window(&s.cloud, e.u, e.v) })
-            .collect();
-        let chains = fitting::link_edge_chains(&edges, depth.width, depth.height, &LinkParams::default())
-            .map_err(|e| ServiceError::invalid(e.parameter(), e.to_string()))?;
-        let points: Vec<NVector3<f64>> = indices
-            .iter()
-            .map(|&i| s.cloud.points[i as usize])
-            .filter(|p| p.iter().all(|c| c.is_finite()))
-            .map(|p| NVector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .collect();
-        if points.len() < 3 {
-            return Err(ServiceError::invalid("selection_id", "the segment has fewer than 3 points with depth"));
-        }
-        let plane = fitting::fit_plane_pca(&points).map_err(|e| ServiceError::invalid(e.parameter(), e.to_string()))?;
-        let centroid = points.iter().sum::<NVector3<f64>>() / points.len() as f64;
         // The thesis's diameter filter compares with the object's size: the
         // segment's, not the rough rectangle's (which reaches the floor).
         let diameter_m = match (req.use_selection, s.suggestions.as_ref().and_then(|c| c.current())) {
             (false, Some(sugg)) => sugg.diameter_m,
             _ => s.selection.diameter_m(&s.cloud).map_err(seg_error)?,
         };
-        let segment = SegmentInfo {
-            plane_normal: plane.normal(),
-            plane_point_m: plane.centroid_m,
-            centroid_m: centroid,
-            diameter_m,
-            plane_normal_std_rad: plane.normal_std_rad,
-            points_m: Some(points),
+        let input = fitting::SegmentEdgesInput {
+            cloud: &s.cloud,
+            depth,
+            intrinsics: &s.intrinsics,
+            edges: &mask,
+            segment: &indices,
+            diameter_m: Some(diameter_m),
         };
         let params = ModelFitParams { circle_method: method, ..ModelFitParams::default() };
-        let result = fitting::fit_joint_models(&chains, &segment, &params)
-            .map_err(|e| ServiceError::invalid(e.parameter(), e.to_string()))?;
+        let fit = fitting::fit_segment(&engine, &input, &EdgeLiftParams::default(), &LinkParams::default(), &params)
+            .map_err(|e| match e {
+                FitError::TooFewPoints { name: "segment", .. } => {
+                    ServiceError::invalid("selection_id", "the segment has fewer than 3 points with depth")
+                }
+                e => ServiceError::invalid(e.parameter(), e.to_string()),
+            })?;
+        let result = fit.result;
         let base = s.frame.base_from_camera;
         let in_base_p = |p: &NVector3<f64>| base.map(|b| nv(&(b * NPoint3::from(*p)).coords));
         let in_base_v = |v: &NVector3<f64>| base.map(|b| nv(&(b * *v)));
@@ -449,8 +409,8 @@ pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> 
                     if why.is_empty() { format!("{r:?}") } else { format!("{r:?}; {}", why.join("; ")) }
                 })
                 .unwrap_or_default(),
-            edge_points: edges.len() as u64,
-            chains: chains.len() as u32,
+            edge_points: fit.edge_pixels as u64,
+            chains: fit.chains as u32,
             backend: engine.active_kind().to_string(),
             elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
         })
@@ -458,27 +418,8 @@ pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> 
     .await
 }
 
-/// Half-width of the window [`nearest_in_window`] searches, in pixels.
-const SILHOUETTE_WINDOW_PX: i64 = 2;
-
-/// The nearest (smallest z) valid point of an organised cloud around pixel (u, v).
-fn nearest_in_window(cloud: &Cloud, u: u32, v: u32) -> Point3 {
-    let (w, h) = (cloud.width as i64, cloud.height as i64);
-    let mut best = [f32::NAN; 3];
-    for dv in -SILHOUETTE_WINDOW_PX..=SILHOUETTE_WINDOW_PX {
-        for du in -SILHOUETTE_WINDOW_PX..=SILHOUETTE_WINDOW_PX {
-            let (uu, vv) = (u as i64 + du, v as i64 + dv);
-            if uu < 0 || vv < 0 || uu >= w || vv >= h {
-                continue;
-            }
-            let p = cloud.points[(vv * w + uu) as usize];
-            if p[2].is_finite() && (best[2].is_nan() || p[2] < best[2]) {
-                best = p;
-            }
-        }
-    }
-    best
-}
+/// The joint is re-estimated on every tracked frame from at most twice this many poses.
+const MAX_JOINT_SAMPLES: usize = 128;
 
 pub type TrackStream = Pin<Box<dyn Stream<Item = Result<TrackUpdate, Status>> + Send>>;
 
@@ -579,6 +520,15 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
             if u.state == TState::Tracking && samples.last().is_none_or(|last| time_s > last.time_s) {
                 samples
                     .push(PoseSample { time_s, base_from_part: u.base_from_segment.unwrap_or(u.camera_from_segment) });
+                // Bounded work per frame over any track length: past the cap every other
+                // sample goes, so the poses keep spanning the whole motion (the travelled
+                // angle is what separates the joint types) at half the density.
+                if samples.len() >= 2 * MAX_JOINT_SAMPLES {
+                    let last = samples.len() - 1;
+                    let kept: Vec<PoseSample> =
+                        samples.iter().enumerate().filter(|(i, _)| i % 2 == 0 || *i == last).map(|(_, s)| *s).collect();
+                    samples = kept;
+                }
             }
             let joint = Some(match articulation::estimate_joint(&samples, &ArticulationParams::default()) {
                 Ok(e) => encode_estimate(&e, supervisor),

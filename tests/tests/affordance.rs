@@ -232,11 +232,11 @@ fn code<T>(r: Result<tonic::Response<T>, tonic::Status>) -> Option<(tonic::Code,
     r.err().map(|s| (s.code(), s.message().to_string()))
 }
 
-/// Issue 4's wheel target (axis within 3 deg from edges) is not met yet:
-/// Canny edges on the rim link into chains too short to fit (see the
-/// closing note); kept so the gap is visible and the fix can be checked.
+/// The valve wheel through the whole service: its rim's Canny edges, lifted
+/// with the nearest depth around each edge pixel, fit a circle whose axis is
+/// the wheel's (the default valve sits at about 1.6 m; perception's
+/// fitting_busy_box test holds the 3-degree median over seeded layouts).
 #[tokio::test]
-#[ignore = "issue 4: wheel edges do not yet link into fittable chains"]
 async fn the_valve_wheel_gives_a_revolute_axis_along_its_true_axis() -> anyhow::Result<()> {
     let server = sim_server(10.0).await?;
     let mut sim = server.simulator();

@@ -42,6 +42,19 @@ pub struct SuggestParams {
     pub max_scored_points: u32,
     /// At most this many suggestions are returned.
     pub max_suggestions: u32,
+    /// Two neighbouring points are in one cluster only when their colours point within this
+    /// angle of each other in RGB (where the frame has colour): parts that lie in one plane
+    /// (a drawer front flush with its cabinet, a knob on a bar) are told apart by colour,
+    /// while shading, which scales a colour, does not split a part's lit and shaded faces.
+    /// Raw pixels are compared, not smoothed ones, so a chain of blurred pixels cannot bridge
+    /// an edge. Near-black pixels, whose direction noise swamps the angle, are compared by
+    /// distance instead ([`DARK_MAX_STEP`]). 0 turns the test off.
+    pub colour_max_angle_rad: f64,
+    /// After all planes are extracted, each cluster takes in the depth-continuous,
+    /// colour-continuous points that no plane took and that lie within this distance of its
+    /// plane: the curved parts of a wheel (rim tube, spokes, hub) around the planar band a
+    /// plane finds, and a plate's thin edge faces. 0 turns it off.
+    pub absorb_slab_m: f32,
 }
 
 impl Default for SuggestParams {
@@ -50,7 +63,7 @@ impl Default for SuggestParams {
             distance_threshold_m: 0.01,
             hypotheses: 256,
             seed: 0,
-            max_planes: 8,
+            max_planes: 16,
             normal_max_angle_rad: 30f64.to_radians(),
             edge_band_px: 2,
             cluster_distance_m: 0.02,
@@ -58,6 +71,8 @@ impl Default for SuggestParams {
             min_cluster_points: 50,
             max_scored_points: 4096,
             max_suggestions: 16,
+            colour_max_angle_rad: 6f64.to_radians(),
+            absorb_slab_m: 0.02,
         }
     }
 }
@@ -99,6 +114,14 @@ impl SuggestParams {
         }
         if self.max_suggestions == 0 {
             return Err(SegmentationError::invalid("max_suggestions", "needs at least 1"));
+        }
+        let c = self.colour_max_angle_rad;
+        if !(c.is_finite() && (0.0..=std::f64::consts::PI).contains(&c)) {
+            return Err(SegmentationError::invalid("colour_max_angle_rad", format!("{c} must be in [0, pi]")));
+        }
+        let a = self.absorb_slab_m;
+        if !(a.is_finite() && (0.0..=0.5).contains(&a)) {
+            return Err(SegmentationError::invalid("absorb_slab_m", format!("{a} must be in [0, 0.5] m")));
         }
         Ok(())
     }
@@ -206,6 +229,7 @@ pub fn suggest_segments(
     k: &dyn Kernels,
     cloud: &Cloud,
     normals: &[Point3],
+    rgb: Option<&[u8]>,
     selection: &Selection,
     params: &SuggestParams,
 ) -> Result<Vec<Suggestion>, SegmentationError> {
@@ -217,6 +241,12 @@ pub fn suggest_segments(
             format!("{} normals for {} points", normals.len(), cloud.len()),
         ));
     }
+    if let Some(rgb) = rgb
+        && rgb.len() != 3 * cloud.len()
+    {
+        return Err(SegmentationError::invalid("rgb", format!("{} bytes for {} pixels", rgb.len(), cloud.len())));
+    }
+    let colour = Colour::new(rgb, params.colour_max_angle_rad);
     if selection.is_empty() {
         return Err(SegmentationError::invalid("selection", "nothing is selected"));
     }
@@ -243,18 +273,18 @@ pub fn suggest_segments(
         let Some(plane) = best_plane(k, points, normals, &pool, params, cos_max, &mut rng)? else {
             break;
         };
-        let inliers = gather_inliers(&grid, points, normals, &pool, &plane, thr, cos_max, params, &state);
+        let inliers = gather_inliers(&grid, points, normals, &colour, &pool, &plane, thr, cos_max, params, &state);
         let Some(refit) = refit_plane(points, &inliers) else {
             break;
         };
-        let inliers = gather_inliers(&grid, points, normals, &pool, &refit, thr, cos_max, params, &state);
+        let inliers = gather_inliers(&grid, points, normals, &colour, &pool, &refit, thr, cos_max, params, &state);
         if inliers.len() < params.min_cluster_points as usize {
             break;
         }
         for &i in &inliers {
             state[i as usize] = 2;
         }
-        for c in connected_clusters(&grid, points, &inliers, &state, params) {
+        for c in connected_clusters(&grid, points, &colour, &inliers, &state, params) {
             if c.len() >= params.min_cluster_points as usize {
                 clusters.push(c);
             }
@@ -262,6 +292,11 @@ pub fn suggest_segments(
         for &i in &inliers {
             state[i as usize] = 1;
         }
+    }
+
+    if params.absorb_slab_m > 0.0 {
+        clusters = merge_coplanar_neighbours(&grid, points, &colour, clusters, params);
+        absorb_leftovers(&grid, points, &colour, selection, &mut clusters, params);
     }
 
     let mut out: Vec<Suggestion> =
@@ -384,6 +419,7 @@ fn gather_inliers(
     grid: &Grid,
     points: &[Point3],
     normals: &[Point3],
+    colour: &Colour,
     pool: &[u32],
     plane: &Plane,
     thr: f64,
@@ -412,7 +448,10 @@ fn gather_inliers(
         let d2 = params.cluster_distance_m * params.cluster_distance_m;
         for i in near {
             let p = &points[i as usize];
-            if grid.window(i, band).any(|j| core[j as usize] && dist2(p, &points[j as usize]) <= d2) {
+            if grid
+                .window(i, band)
+                .any(|j| core[j as usize] && dist2(p, &points[j as usize]) <= d2 && colour.near(i, j))
+            {
                 out.push(i);
             }
         }
@@ -425,6 +464,7 @@ fn gather_inliers(
 fn connected_clusters(
     grid: &Grid,
     points: &[Point3],
+    colour: &Colour,
     inliers: &[u32],
     state: &[u8],
     params: &SuggestParams,
@@ -447,7 +487,7 @@ fn connected_clusters(
             let p = &points[i as usize];
             for j in grid.window(i, r) {
                 let ju = j as usize;
-                if state[ju] == 2 && label[ju] == u32::MAX && dist2(p, &points[ju]) <= d2 {
+                if state[ju] == 2 && label[ju] == u32::MAX && dist2(p, &points[ju]) <= d2 && colour.near(i, j) {
                     label[ju] = id;
                     stack.push(j);
                 }
@@ -457,6 +497,235 @@ fn connected_clusters(
         out.push(members);
     }
     out
+}
+
+/// Pixels whose RGB vector is shorter than this are "dark": their colour direction is
+/// mostly noise, so they are compared by distance.
+pub const DARK_NORM: f32 = 50.0;
+/// The largest RGB distance between two neighbouring pixels of one part when either is dark.
+pub const DARK_MAX_STEP: f32 = 40.0;
+
+/// The colour-continuity test between two pixels; always true without colour.
+#[derive(Debug)]
+struct Colour<'a> {
+    rgb: Option<&'a [u8]>,
+    cos_min: f32,
+}
+
+impl<'a> Colour<'a> {
+    fn new(rgb: Option<&'a [u8]>, max_angle_rad: f64) -> Self {
+        Self { rgb: rgb.filter(|_| max_angle_rad > 0.0), cos_min: max_angle_rad.cos() as f32 }
+    }
+
+    fn near(&self, i: u32, j: u32) -> bool {
+        let Some(rgb) = self.rgb else { return true };
+        let px = |k: u32| {
+            let o = 3 * k as usize;
+            [f32::from(rgb[o]), f32::from(rgb[o + 1]), f32::from(rgb[o + 2])]
+        };
+        let (a, b) = (px(i), px(j));
+        let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        let (na, nb) =
+            ((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt(), (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt());
+        if na.min(nb) < DARK_NORM {
+            let d2 = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+            return d2 <= DARK_MAX_STEP * DARK_MAX_STEP;
+        }
+        dot >= self.cos_min * na * nb
+    }
+}
+
+/// Merges neighbouring clusters (touching in the grid, depth- and colour-continuous) whose
+/// union still lies within `absorb_slab_m` of one plane (95% of its points), when they meet
+/// flat or at a convex edge, or are of one material (see [`Colour::same_material`]): the
+/// pieces that separate planes found on one curved band (a wheel rim's tube) become one part
+/// again, with spokes of the rim's colour, and a plate's face joins its thin edge faces. Two
+/// faces of a box never qualify (their union leaves any thin slab), nor does an open flap
+/// with the box wall below it: they meet in a concave crease (after Stein et al.'s local
+/// convexity criterion, LCCP, CVPR 2014, concave seams separate parts) and differ in hue by
+/// 3 degrees.
+fn merge_coplanar_neighbours(
+    grid: &Grid,
+    points: &[Point3],
+    colour: &Colour,
+    clusters: Vec<Vec<u32>>,
+    params: &SuggestParams,
+) -> Vec<Vec<u32>> {
+    let mut owner = vec![u32::MAX; grid.len()];
+    for (ci, c) in clusters.iter().enumerate() {
+        for &i in c {
+            owner[i as usize] = ci as u32;
+        }
+    }
+    let d2 = params.cluster_distance_m * params.cluster_distance_m;
+    let r = params.cluster_gap_px as usize;
+    let mut pairs = std::collections::BTreeSet::new();
+    for (ci, c) in clusters.iter().enumerate() {
+        for &i in c {
+            for j in grid.window(i, r) {
+                let o = owner[j as usize];
+                if o != u32::MAX
+                    && o as usize > ci
+                    && dist2(&points[i as usize], &points[j as usize]) <= d2
+                    && colour.near(i, j)
+                {
+                    pairs.insert((ci, o as usize));
+                }
+            }
+        }
+    }
+    // Greedy, largest pairs first, so the big pieces of a rim join before the crumbs.
+    let mut pairs: Vec<(usize, usize)> = pairs.into_iter().collect();
+    pairs.sort_by_key(|&(a, b)| (std::cmp::Reverse(clusters[a].len() + clusters[b].len()), a, b));
+    let mut group: Vec<usize> = (0..clusters.len()).collect();
+    let mut members: Vec<Vec<u32>> = clusters;
+    fn root(group: &mut [usize], mut g: usize) -> usize {
+        while group[g] != g {
+            group[g] = group[group[g]];
+            g = group[g];
+        }
+        g
+    }
+    let slab = params.absorb_slab_m as f64;
+    for (a, b) in pairs {
+        let (ra, rb) = (root(&mut group, a), root(&mut group, b));
+        if ra == rb {
+            continue;
+        }
+        let joins = match seam(points, &members[ra], &members[rb]) {
+            Seam::Flat | Seam::Convex => true,
+            Seam::Concave => colour.same_material(&members[ra], &members[rb]),
+        };
+        if !joins {
+            continue;
+        }
+        let mut union: Vec<u32> = members[ra].iter().chain(&members[rb]).copied().collect();
+        let Some(plane) = refit_plane(points, &union) else { continue };
+        let mut dist: Vec<f64> = union.iter().map(|&i| plane.distance(&points[i as usize]).abs()).collect();
+        let k = (dist.len() * 95 / 100).min(dist.len() - 1);
+        let (_, p95, _) = dist.select_nth_unstable_by(k, f64::total_cmp);
+        if *p95 <= slab {
+            union.sort_unstable();
+            members[ra] = union;
+            members[rb] = Vec::new();
+            group[rb] = ra;
+        }
+    }
+    members.into_iter().filter(|m| !m.is_empty()).collect()
+}
+
+impl Colour<'_> {
+    /// Whether two clusters have the same hue: the angle between their mean RGB vectors is
+    /// at most [`MATERIAL_MAX_ANGLE_RAD`]. Shading scales a colour, so one material's lit and
+    /// shaded faces agree; the means of thousands of pixels carry almost no noise, so far
+    /// smaller differences count here than between two pixels. Without colour: true.
+    fn same_material(&self, a: &[u32], b: &[u32]) -> bool {
+        let Some(rgb) = self.rgb else { return true };
+        let mean = |c: &[u32]| {
+            let mut m = [0.0f64; 3];
+            for &i in c {
+                for k in 0..3 {
+                    m[k] += f64::from(rgb[3 * i as usize + k]);
+                }
+            }
+            m
+        };
+        let (ma, mb) = (mean(a), mean(b));
+        let dot: f64 = (0..3).map(|k| ma[k] * mb[k]).sum();
+        let norm = |m: &[f64; 3]| (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+        let (na, nb) = (norm(&ma), norm(&mb));
+        na > 0.0 && nb > 0.0 && dot >= MATERIAL_MAX_ANGLE_RAD.cos() * na * nb
+    }
+}
+
+/// Hue difference below which two clusters count as one material (see `same_material`).
+pub const MATERIAL_MAX_ANGLE_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+/// How two plane clusters meet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Seam {
+    /// Normals within 15 degrees.
+    Flat,
+    Convex,
+    Concave,
+}
+
+/// With both normals towards the sensor, a seam is convex when
+/// `(n_a - n_b) . (c_a - c_b) > 0` for the centroids `c` (the sign is the same for any points
+/// of two half-planes meeting along a line).
+fn seam(points: &[Point3], a: &[u32], b: &[u32]) -> Seam {
+    let (Some(pa), Some(pb)) = (refit_plane(points, a), refit_plane(points, b)) else { return Seam::Concave };
+    let (na, nb) = (pa.normal, pb.normal);
+    let cos = na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2];
+    if cos >= 15f64.to_radians().cos() {
+        return Seam::Flat;
+    }
+    let centroid = |c: &[u32]| {
+        let mut m = [0.0f64; 3];
+        for &i in c {
+            for k in 0..3 {
+                m[k] += points[i as usize][k] as f64;
+            }
+        }
+        m.map(|x| x / c.len() as f64)
+    };
+    let (ca, cb) = (centroid(a), centroid(b));
+    if (0..3).map(|k| (na[k] - nb[k]) * (ca[k] - cb[k])).sum::<f64>() > 0.0 { Seam::Convex } else { Seam::Concave }
+}
+
+/// Grows every cluster into the selected points that no cluster holds (curved or thin parts
+/// next to a face: a wheel's rim tube, spokes and hub around the band its plane found, a
+/// plate's edge faces), through depth- and colour-continuous steps, within
+/// `absorb_slab_m` of the cluster's plane. Larger clusters grow first; each point joins at
+/// most one cluster. A box's neighbouring face never joins: its points form their own cluster.
+fn absorb_leftovers(
+    grid: &Grid,
+    points: &[Point3],
+    colour: &Colour,
+    selection: &Selection,
+    clusters: &mut [Vec<u32>],
+    params: &SuggestParams,
+) {
+    let mask = selection.mask();
+    let mut owner = vec![u32::MAX; grid.len()];
+    for (ci, c) in clusters.iter().enumerate() {
+        for &i in c {
+            owner[i as usize] = ci as u32;
+        }
+    }
+    let mut order: Vec<usize> = (0..clusters.len()).collect();
+    order.sort_by(|&a, &b| clusters[b].len().cmp(&clusters[a].len()).then(a.cmp(&b)));
+    let d2 = params.cluster_distance_m * params.cluster_distance_m;
+    let r = params.cluster_gap_px as usize;
+    let slab = params.absorb_slab_m as f64;
+    let mut stack = Vec::new();
+    for ci in order {
+        let Some(plane) = refit_plane(points, &clusters[ci]) else { continue };
+        stack.clear();
+        stack.extend_from_slice(&clusters[ci]);
+        let mut grown = Vec::new();
+        while let Some(i) = stack.pop() {
+            let p = &points[i as usize];
+            for j in grid.window(i, r) {
+                let ju = j as usize;
+                let q = &points[ju];
+                if owner[ju] == u32::MAX
+                    && mask[ju]
+                    && is_finite(q)
+                    && dist2(p, q) <= d2
+                    && plane.distance(q).abs() <= slab
+                    && colour.near(i, j)
+                {
+                    owner[ju] = ci as u32;
+                    grown.push(j);
+                    stack.push(j);
+                }
+            }
+        }
+        let c = &mut clusters[ci];
+        c.extend(grown);
+        c.sort_unstable();
+    }
 }
 
 /// What the score needs of the selection: its border and its pixel centre and spread.

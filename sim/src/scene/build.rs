@@ -599,7 +599,9 @@ pub(super) fn busy_box(p: &BusyBoxParams) -> Result<Scene, SimError> {
         );
         let hub_h = 0.025;
         let hz = bz + f.stem_height_m + hub_h / 2.0;
-        b.add("hub", cylinder(1.6 * r, hub_h), at(0.0, 0.0, hz), true, false, f.handle_color);
+        // The hub is moulded with the handle (same colour, its top 7.5 mm above the handle's):
+        // one rigid part to grasp and track.
+        b.add("hub", cylinder(1.6 * r, hub_h), at(0.0, 0.0, hz), true, true, f.handle_color);
         b.add(
             "handle",
             cuboid([f.handle_length_m, f.handle_width_m, f.handle_thickness_m]),

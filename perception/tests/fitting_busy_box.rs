@@ -1,0 +1,253 @@
+//! Joint models fitted from Canny edges on the simulated busy box, through the whole
+//! pipeline the service runs: rough rectangle, best segment suggestion, edges near it lifted
+//! into 3D, chains, fits. Issue 4's targets: for wheels and valves at about 1 m with at least
+//! 60 degrees of rim visible, median radius error at most 5 mm and median axis error at most
+//! 3 degrees; lever and flap hinge axes within 5 degrees.
+//!
+//! The radius is compared with the rim's nearer silhouette circle: Canny finds the tube's
+//! outer and inner outlines (rim radius plus or minus the tube radius), not its centreline.
+
+use std::sync::OnceLock;
+
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use surrogate_compute::normals::NormalParams;
+use surrogate_compute::{BackendChoice, DepthImage, EdgeMask, Engine, Intrinsics, Kernels};
+use surrogate_imgproc::{CannyParams, canny_rgb8};
+use surrogate_perception::fitting::{
+    EdgeLiftParams, JointKind, LinkParams, ModelFitParams, SegmentEdgesInput, fit_segment,
+};
+use surrogate_perception::segmentation::{
+    PixelRect, SelectOp, Selection, SuggestParams, ViewCamera, normals_for_selection, suggest_segments,
+};
+use surrogate_sim::{MechanismKind, Renderer, Scene, VirtualKinect};
+
+fn cpu() -> &'static dyn Kernels {
+    static CPU: OnceLock<Engine> = OnceLock::new();
+    CPU.get_or_init(Engine::cpu).cpu_backend()
+}
+
+/// The GPU backend itself; `None` with the reason printed when there is no adapter, unless
+/// `SURROGATE_REQUIRE_GPU=1`.
+fn gpu() -> Option<&'static dyn Kernels> {
+    static GPU: OnceLock<Result<Engine, String>> = OnceLock::new();
+    let engine = GPU.get_or_init(|| Engine::new(BackendChoice::Gpu).map_err(|e| e.to_string()));
+    match engine {
+        Ok(e) => e.gpu_backend().map(|g| g as &dyn Kernels),
+        Err(reason) => {
+            if std::env::var("SURROGATE_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("SURROGATE_REQUIRE_GPU=1 but the GPU backend is unavailable: {reason}");
+            }
+            eprintln!("skipping GPU: {reason}");
+            None
+        }
+    }
+}
+
+#[derive(Debug, Default)]
+struct Figures {
+    wheel_axis_deg: Vec<f64>,
+    wheel_radius_mm: Vec<f64>,
+    wheel_no_model: usize,
+    hinge_axis_deg: Vec<f64>,
+    lever_axis_deg: Vec<f64>,
+    flap_axis_deg: Vec<f64>,
+    hinge_no_model: usize,
+    skipped: usize,
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() { f64::NAN } else { s[s.len() / 2] }
+}
+
+fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    (a.dot(b).abs() / (a.norm() * b.norm())).min(1.0).acos().to_degrees()
+}
+
+fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
+    let mut fig = Figures::default();
+    let camera = VirtualKinect::default_pr2();
+    let camera_from_base = camera.base_from_camera.inverse();
+    let intr = Intrinsics::KINECT_640X480;
+    for &layout in layouts {
+        let mut scene = if layout == 0 { Scene::default_busy_box() } else { Scene::random_busy_box(layout) };
+        let mut rng = Pcg64::seed_from_u64(2000 + layout);
+        let joints: Vec<(String, f64, f64)> =
+            scene.mechanisms.iter().map(|m| (m.name.clone(), m.joint.lower, m.joint.upper)).collect();
+        for (name, lo, hi) in joints {
+            scene.set_joint(&name, rng.random_range(lo..=hi)).expect("within limits");
+        }
+        let frame = Renderer::new(camera.clone()).render(&scene, 0, 0.0, 11 + layout);
+        let depth = DepthImage { width: frame.width, height: frame.height, depth_m: frame.depth_m.clone() };
+        let cloud = k.unproject(&depth, &intr).expect("unproject");
+        let edges: EdgeMask =
+            canny_rgb8(&frame.rgb, frame.width, frame.height, &CannyParams::default()).expect("canny");
+        for m in &scene.mechanisms {
+            let wheel = matches!(m.kind, MechanismKind::ValveWheel | MechanismKind::SteeringWheel);
+            let hinge = matches!(m.kind, MechanismKind::Lever | MechanismKind::BoxFlap);
+            if !(wheel || hinge) {
+                continue;
+            }
+            let labels: Vec<u16> = scene
+                .labels()
+                .iter()
+                .filter(|l| l.mechanism.as_deref() == Some(m.name.as_str()) && l.planar_graspable)
+                .map(|l| l.id)
+                .collect();
+            let truth: Vec<u32> =
+                (0..frame.labels.len() as u32).filter(|&i| labels.contains(&frame.labels[i as usize])).collect();
+            let (origin, axis) = m.axis_in_base();
+            let axis_cam = camera_from_base.rotation * axis.into_inner();
+            let origin_cam = camera_from_base * origin;
+            // Wheels: about 1 m away and at least 60 degrees of rim in view.
+            if truth.len() < 150
+                || (wheel && (origin_cam.coords.norm() > 1.6 || rim_visible_deg(&frame, &scene, m) < 60.0))
+            {
+                fig.skipped += 1;
+                continue;
+            }
+            let rect = rough_rect(&truth, frame.width, frame.height, 1.5);
+            let mut sel = Selection::for_cloud(&cloud);
+            sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(intr), &cloud).expect("select");
+            let normals = normals_for_selection(k, &cloud, &sel, &NormalParams::default()).expect("normals");
+            let params = SuggestParams { seed: layout, ..SuggestParams::default() };
+            let s = suggest_segments(k, &cloud, &normals, Some(&frame.rgb), &sel, &params).expect("suggest");
+            let Some(best) = s.first() else {
+                if wheel {
+                    fig.wheel_no_model += 1
+                } else {
+                    fig.hinge_no_model += 1
+                }
+                continue;
+            };
+            let input = SegmentEdgesInput {
+                cloud: &cloud,
+                depth: &depth,
+                intrinsics: &intr,
+                edges: &edges,
+                segment: &best.indices,
+                diameter_m: Some(best.diameter_m),
+            };
+            let fit =
+                fit_segment(k, &input, &EdgeLiftParams::default(), &LinkParams::default(), &ModelFitParams::default())
+                    .expect("fit");
+            // The best-ranked revolute hypothesis (the supervisor toggles through the rest).
+            let revolute = fit.result.hypotheses.iter().find_map(|h| match &h.kind {
+                JointKind::Revolute { axis_direction, .. } => Some((axis_direction, h.evidence.radius_m)),
+                JointKind::Prismatic { .. } => None,
+            });
+            let Some((dir, radius)) = revolute else {
+                println!("{:?} layout {layout}: no revolute model ({} chains)", m.kind, fit.chains);
+                if wheel {
+                    fig.wheel_no_model += 1
+                } else {
+                    fig.hinge_no_model += 1
+                }
+                continue;
+            };
+            let axis_err = angle_deg(dir, &axis_cam);
+            if wheel {
+                let p = scene.params();
+                let (rim, tube) = match m.kind {
+                    MechanismKind::ValveWheel => (p.valve.rim_radius_m, p.valve.tube_radius_m),
+                    _ => (p.steering_wheel.rim_radius_m, p.steering_wheel.tube_radius_m),
+                };
+                let r = radius.unwrap_or(f64::NAN);
+                let radius_err = (r - (rim + tube)).abs().min((r - (rim - tube)).abs()) * 1e3;
+                println!(
+                    "{:?} layout {layout}: axis {axis_err:.2} deg, radius {:.1} mm (rim {:.0} +- {:.0} mm): err {radius_err:.1} mm, {} chains",
+                    m.kind,
+                    r * 1e3,
+                    rim * 1e3,
+                    tube * 1e3,
+                    fit.chains
+                );
+                fig.wheel_axis_deg.push(axis_err);
+                fig.wheel_radius_mm.push(radius_err);
+            } else {
+                println!("{:?} layout {layout}: hinge axis {axis_err:.2} deg, {} chains", m.kind, fit.chains);
+                fig.hinge_axis_deg.push(axis_err);
+                if m.kind == MechanismKind::Lever {
+                    fig.lever_axis_deg.push(axis_err);
+                } else {
+                    fig.flap_axis_deg.push(axis_err);
+                }
+            }
+        }
+    }
+    println!(
+        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm; hinges n={} (no model {}) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}",
+        k.info().kind,
+        fig.wheel_axis_deg.len(),
+        fig.wheel_no_model,
+        median(&fig.wheel_axis_deg),
+        median(&fig.wheel_radius_mm),
+        fig.hinge_axis_deg.len(),
+        fig.hinge_no_model,
+        median(&fig.hinge_axis_deg),
+        median(&fig.lever_axis_deg),
+        median(&fig.flap_axis_deg),
+        fig.hinge_axis_deg.iter().copied().fold(0.0, f64::max),
+        fig.skipped
+    );
+    fig
+}
+
+/// Degrees of the rim's circle covered by its visible pixels, around the wheel's projected
+/// centre (10-degree bins).
+fn rim_visible_deg(frame: &surrogate_sim::RenderedFrame, scene: &Scene, m: &surrogate_sim::Mechanism) -> f64 {
+    let Some(rim) = scene.label_id(Some(m.name.as_str()), "rim") else { return 0.0 };
+    let px: Vec<(f64, f64)> = (0..frame.labels.len())
+        .filter(|&i| frame.labels[i] == rim)
+        .map(|i| ((i % frame.width as usize) as f64, (i / frame.width as usize) as f64))
+        .collect();
+    if px.is_empty() {
+        return 0.0;
+    }
+    let n = px.len() as f64;
+    let (cu, cv) = (px.iter().map(|p| p.0).sum::<f64>() / n, px.iter().map(|p| p.1).sum::<f64>() / n);
+    let mut bins = [false; 36];
+    for (u, v) in px {
+        let a = (v - cv).atan2(u - cu).to_degrees().rem_euclid(360.0);
+        bins[((a / 10.0) as usize).min(35)] = true;
+    }
+    bins.iter().filter(|&&b| b).count() as f64 * 10.0
+}
+
+fn rough_rect(pixels: &[u32], width: u32, height: u32, factor: f64) -> PixelRect {
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for &i in pixels {
+        let (u, v) = ((i % width) as f64, (i / width) as f64);
+        (u0, v0, u1, v1) = (u0.min(u - 0.5), v0.min(v - 0.5), u1.max(u + 0.5), v1.max(v + 0.5));
+    }
+    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, (u1 - u0) / 2.0 * factor, (v1 - v0) / 2.0 * factor);
+    PixelRect {
+        u_min: (cu - hu).max(-0.5),
+        v_min: (cv - hv).max(-0.5),
+        u_max: (cu + hu).min(width as f64 - 0.5),
+        v_max: (cv + hv).min(height as f64 - 0.5),
+    }
+}
+
+#[test]
+fn wheels_and_hinges_from_edges_cpu() {
+    let fig = run(cpu(), &(0..12).collect::<Vec<_>>());
+    assert!(fig.wheel_axis_deg.len() >= 16, "only {} wheel cases", fig.wheel_axis_deg.len());
+    assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
+    assert!(median(&fig.wheel_radius_mm) <= 5.0, "median wheel radius error {:.1} mm", median(&fig.wheel_radius_mm));
+    assert!(fig.hinge_axis_deg.len() >= 16, "only {} hinge cases", fig.hinge_axis_deg.len());
+    assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
+    assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
+}
+
+#[test]
+fn wheels_and_hinges_from_edges_gpu() {
+    let Some(k) = gpu() else { return };
+    let fig = run(k, &[2, 7]);
+    assert!(!fig.wheel_axis_deg.is_empty() && !fig.hinge_axis_deg.is_empty());
+    assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
+    assert!(median(&fig.hinge_axis_deg) <= 5.0, "median hinge axis error {:.2} deg", median(&fig.hinge_axis_deg));
+}

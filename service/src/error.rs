@@ -39,6 +39,9 @@ pub enum ServiceError {
     /// The server's own deadline passed.
     #[error("{0}")]
     DeadlineExceeded(String),
+    /// The client may not do this (it does not hold control).
+    #[error("{0}")]
+    PermissionDenied(String),
 }
 
 impl ServiceError {
@@ -90,6 +93,7 @@ impl From<ServiceError> for Status {
             ServiceError::NotFound(_) => Code::NotFound,
             ServiceError::FailedPrecondition(_) => Code::FailedPrecondition,
             ServiceError::DeadlineExceeded(_) => Code::DeadlineExceeded,
+            ServiceError::PermissionDenied(_) => Code::PermissionDenied,
             _ => Code::Internal,
         };
         if code != Code::Internal && code != Code::Unavailable {

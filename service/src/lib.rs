@@ -1,7 +1,8 @@
 //! Surrogate's gRPC service: `surrogate.v1.PerceptionService` over the
 //! compute engine ([`perception`]), frames in and out ([`frames`],
 //! [`frame_api`], fed by [`sources`]: simulator, replay, robot push), the
-//! simulated busy box's controls ([`simulator_api`]), recordings
+//! simulated busy box's controls ([`simulator_api`]), the shared world model
+//! ([`session_api`]), recordings
 //! ([`recording`]), the status-code table ([`error`]) and server composition
 //! with health and reflection ([`server`]).
 
@@ -12,6 +13,7 @@ pub mod frames;
 pub mod perception;
 pub mod recording;
 pub mod server;
+pub mod session_api;
 pub mod simulator_api;
 pub mod sources;
 

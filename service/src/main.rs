@@ -90,6 +90,10 @@ struct ServeArgs {
     /// Frames kept for GetFrame and tracking.
     #[arg(long, default_value_t = DEFAULT_RING_CAPACITY)]
     ring_frames: usize,
+    /// Append-only journal of the shared world model: a restarted service resumes the task
+    /// from it (with the robot stopped until the supervisor confirms). Default: memory only.
+    #[arg(long, value_name = "PATH")]
+    journal: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -183,6 +187,7 @@ fn serve(args: ServeArgs, source: SourceConfig) -> anyhow::Result<()> {
         request_timeout: Duration::from_secs(args.request_timeout_secs),
         source,
         ring_capacity: args.ring_frames,
+        session_journal: args.journal.clone(),
         ..ServerConfig::default()
     };
     tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(server::run(config))

@@ -19,11 +19,13 @@ use tonic_health::ServingStatus;
 use std::sync::Arc;
 
 use surrogate_proto::v1::frame_service_server::FrameServiceServer;
+use surrogate_proto::v1::session_service_server::SessionServiceServer;
 use surrogate_proto::v1::simulator_service_server::SimulatorServiceServer;
 
 use crate::frame_api::FrameApi;
 use crate::frames::{DEFAULT_RING_CAPACITY, FrameStore};
 use crate::perception::{PerceptionApi, ServiceLimits};
+use crate::session_api::SessionApi;
 use crate::simulator_api::SimulatorApi;
 use crate::sources::{self, SourceConfig};
 
@@ -65,6 +67,8 @@ pub struct ServerConfig {
     pub source: SourceConfig,
     /// Frames kept for GetFrame and tracking.
     pub ring_capacity: usize,
+    /// The world model's journal; `None` keeps it in memory only.
+    pub session_journal: Option<std::path::PathBuf>,
 }
 
 impl Default for ServerConfig {
@@ -79,6 +83,7 @@ impl Default for ServerConfig {
             max_concurrent_kernels: 2,
             source: SourceConfig::None,
             ring_capacity: DEFAULT_RING_CAPACITY,
+            session_journal: None,
         }
     }
 }
@@ -133,6 +138,18 @@ pub async fn serve_with_listener(
     .max_decoding_message_size(config.max_message_bytes)
     .max_encoding_message_size(config.max_message_bytes);
     let simulator = SimulatorServiceServer::new(SimulatorApi::new(sim_handle, source_name));
+    let world = match &config.session_journal {
+        Some(path) => {
+            let (session, torn) = surrogate_session::Session::with_journal(path)
+                .with_context(|| format!("opening the session journal {}", path.display()))?;
+            if let Some(note) = torn {
+                tracing::warn!(journal = %path.display(), "{note}");
+            }
+            session
+        }
+        None => surrogate_session::Session::in_memory(),
+    };
+    let session = SessionServiceServer::new(SessionApi::new(world, api.clone(), stop_tx.subscribe()));
     let perception = PerceptionServiceServer::new(api)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);
@@ -141,6 +158,7 @@ pub async fn serve_with_listener(
     health_reporter.set_serving::<PerceptionServiceServer<PerceptionApi>>().await;
     health_reporter.set_serving::<FrameServiceServer<FrameApi>>().await;
     health_reporter.set_serving::<SimulatorServiceServer<SimulatorApi>>().await;
+    health_reporter.set_serving::<SessionServiceServer<SessionApi>>().await;
     health_reporter.set_service_status("", ServingStatus::Serving).await;
 
     let reflection = || {
@@ -166,6 +184,7 @@ pub async fn serve_with_listener(
         .add_service(perception)
         .add_service(frames)
         .add_service(simulator)
+        .add_service(session)
         .serve_with_incoming_shutdown(incoming, async {
             shutdown.await;
             // Ends the sources and the open frame streams; graceful shutdown

@@ -91,6 +91,11 @@ impl TestServer {
         SimulatorServiceClient::new(self.channel.clone())
     }
 
+    /// The session (world model) service client.
+    pub fn session(&self) -> surrogate_proto::v1::session_service_client::SessionServiceClient<Channel> {
+        surrogate_proto::v1::session_service_client::SessionServiceClient::new(self.channel.clone())
+    }
+
     /// The generated client, with the server's message cap for decoding and
     /// encoding.
     pub fn client(&self) -> PerceptionServiceClient<Channel> {

@@ -1,0 +1,481 @@
+//! `surrogate.v1.SessionService`: the world model over gRPC, and the loop that carries the
+//! supervisor's commands out on the perception side.
+//!
+//! A command is first applied to the world model (which refuses it when out of order or
+//! from a client without control); what it asks of perception (select, suggest, step, fit)
+//! then runs in this process and comes back as an update, and the steps the autonomy level
+//! grants the robot follow. The command's answer waits for all of that, so a scripted
+//! supervisor sees the results of each command when it returns; watchers see every step.
+//!
+//! Grasps, plans and execution belong to the planner service (issue 5); until one is
+//! connected the world model records a fault for them and stays where it is.
+
+use std::pin::Pin;
+
+use nalgebra::{Isometry3, Point3 as NPoint3, Vector3 as NVector3};
+use surrogate_proto::v1::session_service_server::SessionService;
+use surrogate_proto::v1::{
+    self as pb, CommandRequest, CommandResponse, FitJointModelRequest, JointKind, SelectRequest, StepSuggestionRequest,
+    SuggestSegmentsRequest, WatchRequest, WorldEvent, command_request::Action, world_event,
+};
+use surrogate_session::{
+    Affordance, AutoStep, AutonomyLevel, Command, HypothesisSummary, JointType, Phase, PixelRect, RectOp, Session,
+    SessionError, SuggestionSummary, Update, WatchEvent, WorldState,
+};
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status};
+
+use crate::affordance;
+use crate::error::ServiceError;
+use crate::frames::wire;
+use crate::perception::PerceptionApi;
+
+/// Default goal of a fitted affordance: a quarter turn's half (revolute), or 10 cm.
+const DEFAULT_REVOLUTE_GOAL_RAD: f64 = std::f64::consts::FRAC_PI_4;
+const DEFAULT_PRISMATIC_GOAL_M: f64 = 0.10;
+/// The robot's own steps in a row after one command, at most (a safety net against a loop).
+const MAX_AUTO_STEPS: usize = 16;
+
+/// The session service: the world model and the perception it drives.
+#[derive(Debug, Clone)]
+pub struct SessionApi {
+    session: Session,
+    perception: PerceptionApi,
+    /// Turns true at shutdown: ends the watch streams, which never end by themselves.
+    stop: tokio::sync::watch::Receiver<bool>,
+}
+
+impl SessionApi {
+    pub fn new(session: Session, perception: PerceptionApi, stop: tokio::sync::watch::Receiver<bool>) -> Self {
+        Self { session, perception, stop }
+    }
+
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// Applies the robot-side work a command asks for, then the steps its autonomy grants.
+    async fn carry_out(&self, command: &Command) -> Result<(), ServiceError> {
+        match command {
+            Command::Select { op, rect } => self.select(*op, *rect).await?,
+            Command::NextSuggestion | Command::PreviousSuggestion => {
+                let step = if matches!(command, Command::NextSuggestion) { 1 } else { -1 };
+                let state = self.session.snapshot();
+                if let Some(id) = state.selection_id {
+                    affordance::step_suggestion(&self.perception, StepSuggestionRequest { selection_id: id, step })?;
+                }
+            }
+            Command::Fit => self.fit().await?,
+            Command::PlanGrasps | Command::Preview | Command::Execute | Command::Resume | Command::ConfirmResume => {
+                self.no_planner(command)?;
+            }
+            _ => {}
+        }
+        self.drive().await
+    }
+
+    /// The robot's own steps at the current autonomy level, until none is due.
+    async fn drive(&self) -> Result<(), ServiceError> {
+        for _ in 0..MAX_AUTO_STEPS {
+            let Some(step) = self.session.next_automatic_step() else { return Ok(()) };
+            match step {
+                AutoStep::AcceptSegment => {
+                    self.session.auto_step(step)?;
+                }
+                AutoStep::Fit => {
+                    let before = self.session.snapshot().version;
+                    self.fit().await?;
+                    // No model: the robot cannot go on by itself; the supervisor decides.
+                    if self.session.snapshot().phase == Phase::SegmentAccepted
+                        || self.session.snapshot().version == before
+                    {
+                        return Ok(());
+                    }
+                }
+                AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute => {
+                    return self.no_planner_step(step);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn no_planner(&self, command: &Command) -> Result<(), ServiceError> {
+        self.session
+            .update(&Update::Fault(format!("{command:?} needs the planner service, which is not connected")))?;
+        Ok(())
+    }
+
+    fn no_planner_step(&self, step: AutoStep) -> Result<(), ServiceError> {
+        self.session.update(&Update::Fault(format!("{step:?} needs the planner service, which is not connected")))?;
+        Ok(())
+    }
+
+    async fn select(&self, op: RectOp, rect: PixelRect) -> Result<(), ServiceError> {
+        let state = self.session.snapshot();
+        let (selection_id, frame_id) = (state.selection_id.unwrap_or(0), state.frame_id.unwrap_or(0));
+        let op = match op {
+            RectOp::Add => pb::SelectOp::Add,
+            RectOp::Intersect => pb::SelectOp::Intersect,
+            RectOp::Remove => pb::SelectOp::Remove,
+            RectOp::Clear => pb::SelectOp::Clear,
+        };
+        if op == pb::SelectOp::Clear && selection_id == 0 {
+            return Ok(());
+        }
+        let rect = pb::PixelRect { u_min: rect.u_min, v_min: rect.v_min, u_max: rect.u_max, v_max: rect.v_max };
+        let req = SelectRequest { selection_id, frame_id, op: op as i32, rect: Some(rect), view: None };
+        let resp = affordance::select(&self.perception, req).await.map_err(status_to_error)?;
+        self.session.update(&Update::Selection {
+            frame_id: resp.frame_id,
+            selection_id: resp.selection_id,
+            points: resp.selected_points.min(u64::from(u32::MAX)) as u32,
+        })?;
+        // Above manual, the robot proposes segments.
+        if state.autonomy != AutonomyLevel::Manual && resp.selected_points > 0 {
+            let req = SuggestSegmentsRequest { selection_id: resp.selection_id, ..Default::default() };
+            let sugg = affordance::suggest_segments(&self.perception, req).await.map_err(status_to_error)?;
+            let base = self.base_from_camera(resp.selection_id);
+            let list = sugg
+                .suggestions
+                .iter()
+                .map(|s| SuggestionSummary {
+                    points: s.indices.len() as u32,
+                    score: s.score,
+                    centroid_m: point_in_base(&base, s.centroid_in_camera.as_ref()),
+                    normal: direction_in_base(&base, s.plane_normal_in_camera.as_ref()),
+                })
+                .collect();
+            self.session.update(&Update::Suggestions(list))?;
+        }
+        Ok(())
+    }
+
+    async fn fit(&self) -> Result<(), ServiceError> {
+        let state = self.session.snapshot();
+        let Some(selection_id) = state.selection_id else {
+            return Err(ServiceError::FailedPrecondition("no selection to fit".into()));
+        };
+        let req = FitJointModelRequest {
+            selection_id,
+            // Manual selections are the segment themselves.
+            use_selection: state.suggestions.is_empty(),
+            ..Default::default()
+        };
+        let resp = affordance::fit_joint_model(&self.perception, req).await.map_err(status_to_error)?;
+        let hypotheses = resp.hypotheses.iter().filter_map(hypothesis_in_base).collect();
+        let no_model = (!resp.no_model_reason.is_empty()).then(|| resp.no_model_reason.clone());
+        self.session.update(&Update::Fitted { hypotheses, no_model_reason: no_model })?;
+        Ok(())
+    }
+
+    fn base_from_camera(&self, selection_id: u64) -> Option<Isometry3<f64>> {
+        let s = self.perception.sessions().get(selection_id).ok()?;
+        let s = affordance::lock(&s);
+        s.frame.base_from_camera
+    }
+}
+
+fn v3(v: Option<&pb::Vector3>) -> NVector3<f64> {
+    v.map_or_else(NVector3::zeros, |v| NVector3::new(v.x, v.y, v.z))
+}
+
+fn point_in_base(base: &Option<Isometry3<f64>>, p: Option<&pb::Vector3>) -> [f64; 3] {
+    let p = NPoint3::from(v3(p));
+    let q = base.map_or(p, |b| b * p);
+    [q.x, q.y, q.z]
+}
+
+fn direction_in_base(base: &Option<Isometry3<f64>>, d: Option<&pb::Vector3>) -> [f64; 3] {
+    let d = v3(d);
+    let e = base.map_or(d, |b| b * d);
+    [e.x, e.y, e.z]
+}
+
+/// A fitted hypothesis as an affordance in the base frame (absent frames: skipped).
+fn hypothesis_in_base(h: &pb::JointHypothesis) -> Option<HypothesisSummary> {
+    let arr = |v: &Option<pb::Vector3>| v.as_ref().map(|v| [v.x, v.y, v.z]);
+    let (joint, goal) = match h.kind() {
+        JointKind::Revolute => (JointType::Revolute, DEFAULT_REVOLUTE_GOAL_RAD),
+        JointKind::Prismatic => (JointType::Prismatic, DEFAULT_PRISMATIC_GOAL_M),
+        JointKind::Unspecified => return None,
+    };
+    let grasp = arr(&h.grasp_point_in_base)?;
+    let affordance = Affordance {
+        joint,
+        axis_point_m: arr(&h.axis_point_in_base).unwrap_or(grasp),
+        axis_direction: arr(&h.axis_direction_in_base)?,
+        grasp_point_m: grasp,
+        force_direction: arr(&h.force_direction_in_base)?,
+        goal,
+    };
+    Some(HypothesisSummary { affordance, score: h.score, description: h.evidence.clone() })
+}
+
+fn status_to_error(s: Status) -> ServiceError {
+    match s.code() {
+        tonic::Code::InvalidArgument => ServiceError::invalid("request", s.message()),
+        tonic::Code::NotFound => ServiceError::NotFound(s.message().to_string()),
+        tonic::Code::FailedPrecondition => ServiceError::FailedPrecondition(s.message().to_string()),
+        tonic::Code::DeadlineExceeded => ServiceError::DeadlineExceeded(s.message().to_string()),
+        _ => ServiceError::Task(s.message().to_string()),
+    }
+}
+
+/// The wire action as a world-model command; bad fields are named.
+fn decode_action(action: Option<Action>) -> Result<Command, ServiceError> {
+    let vec = |field: &str, v: Option<pb::Vector3>| -> Result<[f64; 3], ServiceError> {
+        let v = v.ok_or_else(|| ServiceError::missing(field))?;
+        Ok([v.x, v.y, v.z])
+    };
+    Ok(match action.ok_or_else(|| ServiceError::missing("action"))? {
+        Action::TakeControl(_) => Command::TakeControl,
+        Action::ReleaseControl(_) => Command::ReleaseControl,
+        Action::SetAutonomy(level) => Command::SetAutonomy(match pb::AutonomyLevel::try_from(level) {
+            Ok(pb::AutonomyLevel::Manual) => AutonomyLevel::Manual,
+            Ok(pb::AutonomyLevel::Suggest) => AutonomyLevel::Suggest,
+            Ok(pb::AutonomyLevel::Approve) => AutonomyLevel::Approve,
+            Ok(pb::AutonomyLevel::Supervised) => AutonomyLevel::Supervised,
+            _ => return Err(ServiceError::invalid("set_autonomy", format!("{level} is not an autonomy level"))),
+        }),
+        Action::Select(step) => {
+            let op = match pb::SelectOp::try_from(step.op) {
+                Ok(pb::SelectOp::Add) => RectOp::Add,
+                Ok(pb::SelectOp::Intersect) => RectOp::Intersect,
+                Ok(pb::SelectOp::Remove) => RectOp::Remove,
+                Ok(pb::SelectOp::Clear) => RectOp::Clear,
+                _ => {
+                    return Err(ServiceError::invalid(
+                        "select.op",
+                        format!("{} is not a selection operation", step.op),
+                    ));
+                }
+            };
+            let r = match (op, step.rect) {
+                (_, Some(r)) => PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max },
+                (RectOp::Clear, None) => PixelRect { u_min: 0.0, v_min: 0.0, u_max: 1.0, v_max: 1.0 },
+                (_, None) => return Err(ServiceError::missing("select.rect")),
+            };
+            Command::Select { op, rect: r }
+        }
+        Action::NextSuggestion(_) => Command::NextSuggestion,
+        Action::PreviousSuggestion(_) => Command::PreviousSuggestion,
+        Action::AcceptSegment(_) => Command::AcceptSegment,
+        Action::Fit(_) => Command::Fit,
+        Action::ChooseHypothesis(i) => Command::ChooseHypothesis(i as usize),
+        Action::SetAffordance(a) => {
+            let joint = match a.joint() {
+                JointKind::Revolute => JointType::Revolute,
+                JointKind::Prismatic => JointType::Prismatic,
+                JointKind::Unspecified => return Err(ServiceError::invalid("set_affordance.joint", "not set")),
+            };
+            Command::SetAffordance(Affordance {
+                joint,
+                axis_point_m: vec("set_affordance.axis_point_in_base", a.axis_point_in_base)?,
+                axis_direction: vec("set_affordance.axis_direction_in_base", a.axis_direction_in_base)?,
+                grasp_point_m: vec("set_affordance.grasp_point_in_base", a.grasp_point_in_base)?,
+                force_direction: vec("set_affordance.force_direction_in_base", a.force_direction_in_base)?,
+                goal: a.goal,
+            })
+        }
+        Action::AdjustAxis(a) => Command::AdjustAxis {
+            axis_point_m: vec("adjust_axis.axis_point_in_base", a.axis_point_in_base)?,
+            axis_direction: vec("adjust_axis.axis_direction_in_base", a.axis_direction_in_base)?,
+        },
+        Action::AdjustGrasp(a) => Command::AdjustGrasp {
+            grasp_point_m: vec("adjust_grasp.grasp_point_in_base", a.grasp_point_in_base)?,
+            force_direction: vec("adjust_grasp.force_direction_in_base", a.force_direction_in_base)?,
+        },
+        Action::SetGoal(g) => Command::SetGoal(g),
+        Action::PlanGrasps(_) => Command::PlanGrasps,
+        Action::ChooseGrasp(c) => Command::ChooseGrasp(c.index.map(|i| i as usize)),
+        Action::Preview(_) => Command::Preview,
+        Action::Execute(_) => Command::Execute,
+        Action::Pause(_) => Command::Pause,
+        Action::Resume(_) => Command::Resume,
+        Action::Cancel(_) => Command::Cancel,
+        Action::ConfirmResume(_) => Command::ConfirmResume,
+        Action::NewTask(_) => Command::NewTask,
+    })
+}
+
+fn phase(p: Phase) -> pb::TaskPhase {
+    match p {
+        Phase::Idle => pb::TaskPhase::Idle,
+        Phase::Selecting => pb::TaskPhase::Selecting,
+        Phase::Suggested => pb::TaskPhase::Suggested,
+        Phase::SegmentAccepted => pb::TaskPhase::SegmentAccepted,
+        Phase::AffordanceSet => pb::TaskPhase::AffordanceSet,
+        Phase::GraspsReady => pb::TaskPhase::GraspsReady,
+        Phase::GraspChosen => pb::TaskPhase::GraspChosen,
+        Phase::Previewed => pb::TaskPhase::Previewed,
+        Phase::Executing => pb::TaskPhase::Executing,
+        Phase::Paused => pb::TaskPhase::Paused,
+        Phase::Succeeded => pb::TaskPhase::Succeeded,
+        Phase::Failed => pb::TaskPhase::Failed,
+        Phase::Cancelled => pb::TaskPhase::Cancelled,
+        Phase::Interrupted => pb::TaskPhase::Interrupted,
+    }
+}
+
+fn autonomy(a: AutonomyLevel) -> pb::AutonomyLevel {
+    match a {
+        AutonomyLevel::Manual => pb::AutonomyLevel::Manual,
+        AutonomyLevel::Suggest => pb::AutonomyLevel::Suggest,
+        AutonomyLevel::Approve => pb::AutonomyLevel::Approve,
+        AutonomyLevel::Supervised => pb::AutonomyLevel::Supervised,
+    }
+}
+
+fn encode_affordance(a: &Affordance) -> pb::Affordance {
+    pb::Affordance {
+        joint: match a.joint {
+            JointType::Revolute => JointKind::Revolute,
+            JointType::Prismatic => JointKind::Prismatic,
+        } as i32,
+        axis_point_in_base: Some(wire::vector3(a.axis_point_m)),
+        axis_direction_in_base: Some(wire::vector3(a.axis_direction)),
+        grasp_point_in_base: Some(wire::vector3(a.grasp_point_m)),
+        force_direction_in_base: Some(wire::vector3(a.force_direction)),
+        goal: a.goal,
+    }
+}
+
+/// The world state on the wire.
+pub fn encode_state(s: &WorldState) -> pb::WorldState {
+    pb::WorldState {
+        version: s.version,
+        phase: phase(s.phase) as i32,
+        autonomy: autonomy(s.autonomy) as i32,
+        controller: s.controller.clone().unwrap_or_default(),
+        frame_id: s.frame_id,
+        selection_id: s.selection_id,
+        selection: s
+            .selection_ops
+            .iter()
+            .map(|(op, r)| pb::SelectionStep {
+                op: match op {
+                    RectOp::Add => pb::SelectOp::Add,
+                    RectOp::Intersect => pb::SelectOp::Intersect,
+                    RectOp::Remove => pb::SelectOp::Remove,
+                    RectOp::Clear => pb::SelectOp::Clear,
+                } as i32,
+                rect: Some(pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max }),
+            })
+            .collect(),
+        selected_points: s.selected_points,
+        suggestions: s
+            .suggestions
+            .iter()
+            .map(|g| pb::SuggestionSummary {
+                points: g.points,
+                score: g.score,
+                centroid: Some(wire::vector3(g.centroid_m)),
+                normal: Some(wire::vector3(g.normal)),
+            })
+            .collect(),
+        current_suggestion: s.current_suggestion.map(|i| i as u32),
+        segment_points: s.segment_points,
+        hypotheses: s
+            .hypotheses
+            .iter()
+            .map(|h| pb::HypothesisSummary {
+                affordance: Some(encode_affordance(&h.affordance)),
+                score: h.score,
+                description: h.description.clone(),
+            })
+            .collect(),
+        no_model_reason: s.no_model_reason.clone().unwrap_or_default(),
+        chosen_hypothesis: s.chosen_hypothesis.map(|i| i as u32),
+        affordance_proposed: s.affordance_proposed.as_ref().map(encode_affordance),
+        affordance: s.affordance.as_ref().map(encode_affordance),
+        grasps: s.grasps.iter().map(|g| pb::GraspSummary { quality: g.quality, reason: g.reason.clone() }).collect(),
+        chosen_grasp: s.chosen_grasp.map(|i| i as u32),
+        plan: s.plan.as_ref().map(|p| pb::PlanSummary {
+            waypoints: p.waypoints,
+            duration_s: p.duration_s,
+            reachable_fraction: p.reachable_fraction,
+        }),
+        progress: s.progress.map(|p| pb::ExecutionProgress { fraction: p.fraction, time_s: p.time_s }),
+        estimate: s.estimate.as_ref().map(|e| pb::EstimateSummary {
+            class_name: e.class.clone(),
+            axis_direction_in_base: e.axis_direction.map(wire::vector3),
+            confidence: e.confidence,
+            axis_difference_rad: e.axis_difference_rad,
+        }),
+        events: s
+            .events
+            .iter()
+            .map(|e| pb::EventRecord { version: e.version, time_ms: e.time_ms, text: e.text.clone() })
+            .collect(),
+    }
+}
+
+pub type WatchStream = Pin<Box<dyn Stream<Item = Result<WorldEvent, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl SessionService for SessionApi {
+    type WatchStream = WatchStream;
+
+    async fn watch(&self, _req: Request<WatchRequest>) -> Result<Response<WatchStream>, Status> {
+        let mut watcher = self.session.watch();
+        // A small channel per watcher: the watcher itself skips to a snapshot when it falls
+        // behind, so this only decouples the network from the world model.
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut stop = self.stop.clone();
+        tokio::spawn(async move {
+            loop {
+                let event = tokio::select! {
+                    e = watcher.next() => e,
+                    _ = stop.wait_for(|&s| s) => None,
+                };
+                let Some(event) = event else { return };
+                let msg = match event {
+                    WatchEvent::Snapshot { state, missed } => {
+                        WorldEvent { kind: Some(world_event::Kind::Snapshot(encode_state(&state))), missed }
+                    }
+                    WatchEvent::Change(c) => WorldEvent {
+                        kind: Some(world_event::Kind::Change(pb::WorldChange {
+                            version: c.version,
+                            time_ms: c.time_ms,
+                            event: c.event.clone(),
+                            state: Some(encode_state(&c.state)),
+                        })),
+                        missed: 0,
+                    },
+                };
+                if tx.send(Ok(msg)).await.is_err() {
+                    // The client went away.
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    }
+
+    async fn command(&self, req: Request<CommandRequest>) -> Result<Response<CommandResponse>, Status> {
+        let req = req.into_inner();
+        let command = decode_action(req.action)?;
+        let applied = self.session.command(&req.client_id, &req.command_id, &command).map_err(ServiceError::from)?;
+        let duplicate = applied.is_none();
+        if !duplicate && let Err(e) = self.carry_out(&command).await {
+            // The command stands (it is in the world model and the journal); what the robot
+            // could not do is said where every watcher sees it.
+            tracing::warn!(error = %e, ?command, "carrying out a session command failed");
+            self.session.update(&Update::Fault(e.to_string())).map_err(ServiceError::from)?;
+        }
+        let state = self.session.snapshot();
+        Ok(Response::new(CommandResponse { version: state.version, duplicate, phase: phase(state.phase) as i32 }))
+    }
+}
+
+impl From<SessionError> for ServiceError {
+    fn from(e: SessionError) -> Self {
+        match e {
+            SessionError::InvalidArgument { field, reason } => ServiceError::InvalidArgument { field, reason },
+            SessionError::FailedPrecondition { reason, .. } => ServiceError::FailedPrecondition(reason),
+            SessionError::PermissionDenied(m) => ServiceError::PermissionDenied(m),
+            SessionError::Journal(m) => ServiceError::Task(format!("journal: {m}")),
+        }
+    }
+}

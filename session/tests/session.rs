@@ -1,0 +1,403 @@
+//! The world model's state machine, the control lease, retries, the journal and watchers.
+#![allow(clippy::unwrap_used)]
+
+use proptest::prelude::*;
+use surrogate_session::model::MAX_EVENTS;
+use surrogate_session::*;
+
+fn rect() -> PixelRect {
+    PixelRect { u_min: 100.0, v_min: 80.0, u_max: 180.0, v_max: 160.0 }
+}
+
+fn affordance() -> Affordance {
+    Affordance {
+        joint: JointType::Revolute,
+        axis_point_m: [0.8, 0.1, 0.9],
+        axis_direction: [0.0, 0.0, 2.0],
+        grasp_point_m: [0.75, 0.05, 0.95],
+        force_direction: [-1.0, 0.0, 0.0],
+        goal: 0.5,
+    }
+}
+
+fn suggestions() -> Update {
+    Update::Suggestions(vec![
+        SuggestionSummary { points: 5000, score: 0.8, centroid_m: [0.8, 0.0, 0.9], normal: [-1.0, 0.0, 0.0] },
+        SuggestionSummary { points: 900, score: 0.2, centroid_m: [0.9, 0.2, 0.8], normal: [0.0, 0.0, 1.0] },
+    ])
+}
+
+fn fitted() -> Update {
+    Update::Fitted {
+        hypotheses: vec![HypothesisSummary { affordance: affordance(), score: 0.9, description: "lever".into() }],
+        no_model_reason: None,
+    }
+}
+
+fn grasps() -> Update {
+    Update::Grasps(vec![
+        GraspSummary { quality: 0.9, reason: "antipodal".into() },
+        GraspSummary { quality: 0.4, reason: "narrow".into() },
+    ])
+}
+
+fn plan() -> Update {
+    Update::Planned(PlanSummary { waypoints: 40, duration_s: 4.0, reachable_fraction: 1.0 })
+}
+
+struct Sup {
+    s: Session,
+    client: &'static str,
+    n: u32,
+}
+
+impl Sup {
+    fn cmd(&mut self, c: Command) -> Result<Option<std::sync::Arc<Change>>, SessionError> {
+        self.n += 1;
+        self.s.command(self.client, &format!("{}-{}", self.client, self.n), &c)
+    }
+}
+
+fn phase(s: &Session) -> Phase {
+    s.snapshot().phase
+}
+
+/// The robot's side of the loop: whatever step is due at this level, done with canned results.
+fn run_robot(s: &Session) {
+    while let Some(step) = s.next_automatic_step() {
+        match step {
+            AutoStep::AcceptSegment | AutoStep::Execute => {
+                s.auto_step(step).unwrap();
+            }
+            AutoStep::Fit => {
+                s.update(&fitted()).unwrap();
+            }
+            AutoStep::PlanGrasps => {
+                s.update(&grasps()).unwrap();
+            }
+            AutoStep::PickGrasp => {
+                s.update(&Update::GraspPicked(0)).unwrap();
+            }
+            AutoStep::Preview => {
+                s.update(&plan()).unwrap();
+            }
+        }
+        if phase(s) == Phase::Executing {
+            break;
+        }
+    }
+}
+
+#[test]
+fn approve_level_prepares_everything_and_executes_on_approval() {
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    let s = sup.s.clone();
+    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+    s.update(&suggestions()).unwrap();
+    run_robot(&s);
+    let st = s.snapshot();
+    assert_eq!(st.phase, Phase::Previewed, "approve waits for the supervisor: {:?}", st.events.back());
+    assert_eq!(st.segment_points, Some(5000));
+    assert_eq!(st.chosen_grasp, Some(0));
+    // The stored axis is unit even though the fit's was not.
+    assert_eq!(st.affordance.unwrap().axis_direction, [0.0, 0.0, 1.0]);
+    sup.cmd(Command::Execute).unwrap();
+    s.update(&Update::Progress(Progress { fraction: 0.5, time_s: 2.0 })).unwrap();
+    s.update(&Update::Finished { success: true, reason: "goal reached".into() }).unwrap();
+    assert_eq!(phase(&s), Phase::Succeeded);
+    assert!(sup.n <= 6, "{} supervisor commands", sup.n);
+}
+
+#[test]
+fn manual_level_the_supervisor_sets_segment_axis_and_grasp() {
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    let s = sup.s.clone();
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+    assert_eq!(s.next_automatic_step(), None, "manual: the robot does nothing by itself");
+    sup.cmd(Command::AcceptSegment).unwrap();
+    assert_eq!(s.snapshot().segment_points, Some(9000), "the selection itself is the segment");
+    let err = sup.cmd(Command::Fit).unwrap_err();
+    assert!(
+        matches!(&err, SessionError::FailedPrecondition { phase: Phase::SegmentAccepted, reason } if reason.contains("manual")),
+        "{err:?}"
+    );
+    sup.cmd(Command::SetAffordance(affordance())).unwrap();
+    sup.cmd(Command::PlanGrasps).unwrap();
+    s.update(&grasps()).unwrap();
+    assert!(matches!(sup.cmd(Command::ChooseGrasp(None)), Err(SessionError::FailedPrecondition { .. })));
+    sup.cmd(Command::ChooseGrasp(Some(1))).unwrap();
+    sup.cmd(Command::Preview).unwrap();
+    s.update(&plan()).unwrap();
+    sup.cmd(Command::Execute).unwrap();
+    assert_eq!(phase(&s), Phase::Executing);
+}
+
+#[test]
+fn supervised_level_goes_ahead_and_can_be_paused_and_switched_mid_execution() {
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    let s = sup.s.clone();
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::SetAutonomy(AutonomyLevel::Supervised)).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+    s.update(&suggestions()).unwrap();
+    run_robot(&s);
+    assert_eq!(phase(&s), Phase::Executing, "supervised executes without approval");
+    sup.cmd(Command::SetAutonomy(AutonomyLevel::Manual)).unwrap();
+    sup.cmd(Command::Pause).unwrap();
+    // Adjusting a paused task throws the plan away: resume is refused, preview again.
+    sup.cmd(Command::AdjustGrasp { grasp_point_m: [0.7, 0.0, 0.9], force_direction: [0.0, 1.0, 0.0] }).unwrap();
+    assert_eq!(phase(&s), Phase::AffordanceSet);
+    assert!(matches!(sup.cmd(Command::Resume), Err(SessionError::FailedPrecondition { .. })));
+    sup.cmd(Command::Cancel).unwrap();
+    assert_eq!(phase(&s), Phase::Cancelled);
+}
+
+#[test]
+fn out_of_order_commands_say_what_state_the_task_is_in() {
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    sup.cmd(Command::TakeControl).unwrap();
+    let v = sup.s.snapshot().version;
+    for c in [Command::Execute, Command::AcceptSegment, Command::NextSuggestion, Command::Resume, Command::Preview] {
+        match sup.cmd(c.clone()) {
+            Err(SessionError::FailedPrecondition { phase, reason }) => {
+                assert_eq!(phase, Phase::Idle);
+                assert!(reason.contains("Idle"), "{c:?}: {reason}");
+            }
+            other => panic!("{c:?}: {other:?}"),
+        }
+    }
+    assert_eq!(sup.s.snapshot().version, v, "refusals change nothing");
+    // Bad input names the field.
+    let bad = PixelRect { u_max: 50.0, ..rect() };
+    assert!(
+        matches!(sup.cmd(Command::Select { op: RectOp::Add, rect: bad }), Err(SessionError::InvalidArgument { field, .. }) if field == "rect.u_max")
+    );
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    sup.s.update(&Update::Selection { frame_id: 1, selection_id: 1, points: 10 }).unwrap();
+    sup.cmd(Command::AcceptSegment).unwrap();
+    let nan = Affordance { axis_point_m: [f64::NAN, 0.0, 0.0], ..affordance() };
+    assert!(
+        matches!(sup.cmd(Command::SetAffordance(nan)), Err(SessionError::InvalidArgument { field, .. }) if field == "affordance.axis_point_m")
+    );
+    let zero = Affordance { force_direction: [0.0; 3], ..affordance() };
+    assert!(
+        matches!(sup.cmd(Command::SetAffordance(zero)), Err(SessionError::InvalidArgument { field, .. }) if field == "affordance.force_direction")
+    );
+    // A stale robot result is refused too, and changes nothing.
+    let v = sup.s.snapshot().version;
+    assert!(matches!(sup.s.update(&plan()), Err(SessionError::FailedPrecondition { .. })));
+    assert_eq!(sup.s.snapshot().version, v);
+}
+
+#[test]
+fn a_retried_command_acts_once() {
+    let s = Session::in_memory();
+    s.command("alice", "take", &Command::TakeControl).unwrap();
+    let first = s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    assert!(first.is_some());
+    let v = s.snapshot().version;
+    for _ in 0..3 {
+        assert_eq!(s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect() }).unwrap(), None);
+    }
+    assert_eq!(s.snapshot().version, v);
+    assert_eq!(s.snapshot().selection_ops.len(), 1);
+    // A refused command is refused again under its id, even once it would be accepted.
+    assert!(s.command("alice", "exec", &Command::Execute).is_err());
+    assert!(s.command("alice", "exec", &Command::Execute).is_err());
+}
+
+#[test]
+fn a_client_without_control_is_refused() {
+    let s = Session::in_memory();
+    assert!(matches!(
+        s.command("bob", "b1", &Command::Select { op: RectOp::Add, rect: rect() }),
+        Err(SessionError::PermissionDenied(_))
+    ));
+    s.command("alice", "a1", &Command::TakeControl).unwrap();
+    assert!(
+        matches!(s.command("bob", "b2", &Command::TakeControl), Err(SessionError::PermissionDenied(m)) if m.contains("alice"))
+    );
+    assert!(matches!(s.command("bob", "b3", &Command::Execute), Err(SessionError::PermissionDenied(_))));
+    s.command("alice", "a2", &Command::ReleaseControl).unwrap();
+    s.command("bob", "b4", &Command::TakeControl).unwrap();
+    assert_eq!(s.snapshot().controller.as_deref(), Some("bob"));
+}
+
+#[test]
+fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("journal.jsonl");
+    let before = {
+        let (s, torn) = Session::with_journal(&path).unwrap();
+        assert!(torn.is_none());
+        let mut sup = Sup { s: s.clone(), client: "alice", n: 0 };
+        sup.cmd(Command::TakeControl).unwrap();
+        sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
+        sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+        s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+        s.update(&suggestions()).unwrap();
+        run_robot(&s);
+        sup.cmd(Command::Execute).unwrap();
+        s.update(&Update::Progress(Progress { fraction: 0.3, time_s: 1.0 })).unwrap();
+        s.snapshot()
+    };
+    assert_eq!(before.phase, Phase::Executing);
+    let (s, _) = Session::with_journal(&path).unwrap();
+    let after = s.snapshot();
+    assert_eq!(after.phase, Phase::Interrupted, "the robot was moving: it is stopped now");
+    assert_eq!(after.version, before.version + 1);
+    assert_eq!(after.affordance, before.affordance);
+    assert_eq!(after.controller.as_deref(), Some("alice"));
+    // Nothing moves until the supervisor confirms, and then only with a fresh plan.
+    assert!(matches!(s.command("alice", "r1", &Command::Resume), Err(SessionError::FailedPrecondition { .. })));
+    s.command("alice", "c1", &Command::ConfirmResume).unwrap();
+    assert_eq!(s.snapshot().phase, Phase::GraspChosen);
+    // Retried ids from before the restart still act once.
+    assert_eq!(s.command("alice", "alice-1", &Command::TakeControl).unwrap(), None);
+    drop(s);
+
+    // A torn last line (a crash mid-write) is dropped and reported; the rest replays.
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new().append(true).open(&path).unwrap();
+    f.write_all(b"{\"command\":{\"version\":99,\"ti").unwrap();
+    drop(f);
+    let (s, torn) = Session::with_journal(&path).unwrap();
+    assert!(torn.is_some_and(|t| t.contains("torn")));
+    assert_eq!(s.snapshot().phase, Phase::GraspChosen);
+    s.command("alice", "n1", &Command::Preview).unwrap();
+    drop(s);
+    let (s, torn) = Session::with_journal(&path).unwrap();
+    assert!(torn.is_none(), "the torn line was cut off the file");
+    assert_eq!(s.snapshot().events.back().map(|e| e.text.as_str()), Some("plan requested"));
+}
+
+#[tokio::test]
+async fn two_watchers_see_the_same_versions_and_a_slow_one_gets_a_snapshot() {
+    let s = Session::in_memory();
+    let (mut a, mut b, mut slow) = (s.watch(), s.watch(), s.watch());
+    for w in [&mut a, &mut b, &mut slow] {
+        assert!(matches!(w.next().await, Some(WatchEvent::Snapshot { missed: 0, .. })));
+    }
+    s.command("alice", "t", &Command::TakeControl).unwrap();
+    for i in 0..10 {
+        s.command("alice", &format!("s{i}"), &Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    }
+    let (va, vb) = (versions(&mut a, 11).await, versions(&mut b, 11).await);
+    assert_eq!(va, (1..=11).collect::<Vec<u64>>());
+    assert_eq!(va, vb);
+    // The slow watcher has read nothing; after more than the buffer it is sent a snapshot.
+    for i in 0..(surrogate_session::hub::WATCH_BUFFER + 10) {
+        s.update(&Update::Fault(format!("f{i}"))).unwrap();
+    }
+    match slow.next().await {
+        Some(WatchEvent::Snapshot { state, missed }) => {
+            assert_eq!(state.version, s.snapshot().version);
+            assert!(missed > surrogate_session::hub::WATCH_BUFFER as u64);
+        }
+        other => panic!("{other:?}"),
+    }
+    // The event log is bounded.
+    assert!(s.snapshot().events.len() <= MAX_EVENTS);
+}
+
+async fn versions(w: &mut Watcher, n: usize) -> Vec<u64> {
+    let mut out = Vec::new();
+    while out.len() < n {
+        match w.next().await {
+            Some(WatchEvent::Change(c)) => out.push(c.version),
+            other => panic!("{other:?}"),
+        }
+    }
+    out
+}
+
+fn any_command() -> impl Strategy<Value = Command> {
+    prop_oneof![
+        Just(Command::TakeControl),
+        Just(Command::ReleaseControl),
+        prop_oneof![
+            Just(AutonomyLevel::Manual),
+            Just(AutonomyLevel::Suggest),
+            Just(AutonomyLevel::Approve),
+            Just(AutonomyLevel::Supervised)
+        ]
+        .prop_map(Command::SetAutonomy),
+        (0u8..4, -10.0f64..700.0, -10.0f64..500.0, 0.0f64..200.0).prop_map(|(op, u, v, w)| Command::Select {
+            op: [RectOp::Add, RectOp::Intersect, RectOp::Remove, RectOp::Clear][op as usize],
+            rect: PixelRect { u_min: u, v_min: v, u_max: u + w, v_max: v + w },
+        }),
+        Just(Command::NextSuggestion),
+        Just(Command::PreviousSuggestion),
+        Just(Command::AcceptSegment),
+        Just(Command::Fit),
+        (0usize..3).prop_map(Command::ChooseHypothesis),
+        Just(Command::SetAffordance(affordance())),
+        Just(Command::PlanGrasps),
+        proptest::option::of(0usize..3).prop_map(Command::ChooseGrasp),
+        Just(Command::Preview),
+        Just(Command::Execute),
+        Just(Command::Pause),
+        Just(Command::Resume),
+        Just(Command::Cancel),
+        Just(Command::ConfirmResume),
+        Just(Command::NewTask),
+    ]
+}
+
+fn any_update() -> impl Strategy<Value = Update> {
+    prop_oneof![
+        Just(Update::Selection { frame_id: 1, selection_id: 1, points: 100 }),
+        Just(suggestions()),
+        Just(fitted()),
+        Just(grasps()),
+        (0usize..3).prop_map(Update::GraspPicked),
+        Just(plan()),
+        Just(Update::Progress(Progress { fraction: 0.5, time_s: 1.0 })),
+        Just(Update::Finished { success: true, reason: "done".into() }),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    /// Any sequence of commands, updates and robot steps: no panic, the version grows by
+    /// exactly one per accepted input, refusals change nothing, and a journal replays it.
+    #[test]
+    fn any_sequence_keeps_the_model_consistent(steps in proptest::collection::vec(
+        prop_oneof![any_command().prop_map(Ok), any_update().prop_map(Err)], 1..60)
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("j.jsonl");
+        let (s, _) = Session::with_journal(&path).unwrap();
+        for (i, step) in steps.iter().enumerate() {
+            let v = s.snapshot().version;
+            let accepted = match step {
+                Ok(c) => s.command(if i % 7 == 3 { "bob" } else { "alice" }, &format!("c{i}"), c).is_ok(),
+                Err(u) => s.update(u).is_ok(),
+            };
+            prop_assert_eq!(s.snapshot().version, v + u64::from(accepted), "step {}: {:?}", i, step);
+            if let Some(auto) = s.next_automatic_step()
+                && matches!(auto, AutoStep::AcceptSegment | AutoStep::Execute)
+            {
+                let v2 = s.snapshot().version;
+                s.auto_step(auto).unwrap();
+                prop_assert_eq!(s.snapshot().version, v2 + 1);
+            }
+        }
+        let want = s.snapshot();
+        drop(s);
+        let (again, _) = Session::with_journal(&path).unwrap();
+        let got = again.snapshot();
+        if matches!(want.phase, Phase::Executing | Phase::Paused) {
+            prop_assert_eq!(got.phase, Phase::Interrupted);
+        } else {
+            prop_assert_eq!(&got.events, &want.events);
+            prop_assert_eq!(got.as_ref(), want.as_ref());
+        }
+    }
+}

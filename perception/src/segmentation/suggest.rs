@@ -63,7 +63,7 @@ impl Default for SuggestParams {
             distance_threshold_m: 0.01,
             hypotheses: 256,
             seed: 0,
-            max_planes: 16,
+            max_planes: 8,
             normal_max_angle_rad: 30f64.to_radians(),
             edge_band_px: 2,
             cluster_distance_m: 0.02,

@@ -15,3 +15,4 @@ pub mod articulation;
 pub mod fitting;
 pub mod segmentation;
 pub mod tracking;
+mod window_normals;

@@ -547,26 +547,8 @@ impl Tracker {
             }
         }
         let filled = roi.map(|r| -> Result<PixelRect, TrackingError> {
-            // Normals of the region's pixels from a crop grown by the normal window, so that
-            // the ones on the region's border see the same neighbours as in the full frame.
-            let g = self.params.normals.window_radius_px;
-            let (cu0, cv0) = (r.u0.saturating_sub(g), r.v0.saturating_sub(g));
-            let cu1 = (r.u0 + r.width + g).min(target.width);
-            let cv1 = (r.v0 + r.height + g).min(target.height);
-            let cw = (cu1 - cu0) as usize;
-            let mut crop = Vec::with_capacity(cw * (cv1 - cv0) as usize);
-            for v in cv0..cv1 {
-                let row = v as usize * w;
-                crop.extend_from_slice(&target.points[row + cu0 as usize..row + cu1 as usize]);
-            }
-            let crop = Cloud { width: cu1 - cu0, height: cv1 - cv0, points: crop };
-            let crop_normals = k.normals_organized(&crop, &self.params.normals)?;
-            let du = (r.u0 - cu0) as usize;
-            for v in r.v0..r.v0 + r.height {
-                let from = (v - cv0) as usize * cw + du;
-                let row = v as usize * w + r.u0 as usize;
-                normals[row..row + r.width as usize].copy_from_slice(&crop_normals[from..from + r.width as usize]);
-            }
+            let b = crate::window_normals::PixelBox { u0: r.u0, v0: r.v0, width: r.width, height: r.height };
+            crate::window_normals::normals_in_box(k, target, b, &self.params.normals, &mut normals)?;
             Ok(r)
         });
         let result = match filled {

@@ -7,13 +7,11 @@
 //! The radius is compared with the rim's nearer silhouette circle: Canny finds the tube's
 //! outer and inner outlines (rim radius plus or minus the tube radius), not its centreline.
 
-use std::sync::OnceLock;
-
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use surrogate_compute::normals::NormalParams;
-use surrogate_compute::{BackendChoice, DepthImage, EdgeMask, Engine, Intrinsics, Kernels};
+use surrogate_compute::{DepthImage, EdgeMask, Intrinsics, Kernels};
 use surrogate_imgproc::{CannyParams, canny_rgb8};
 use surrogate_perception::fitting::{
     EdgeLiftParams, JointKind, LinkParams, ModelFitParams, SegmentEdgesInput, fit_segment,
@@ -23,27 +21,8 @@ use surrogate_perception::segmentation::{
 };
 use surrogate_sim::{MechanismKind, Renderer, Scene, VirtualKinect};
 
-fn cpu() -> &'static dyn Kernels {
-    static CPU: OnceLock<Engine> = OnceLock::new();
-    CPU.get_or_init(Engine::cpu).cpu_backend()
-}
-
-/// The GPU backend itself; `None` with the reason printed when there is no adapter, unless
-/// `SURROGATE_REQUIRE_GPU=1`.
-fn gpu() -> Option<&'static dyn Kernels> {
-    static GPU: OnceLock<Result<Engine, String>> = OnceLock::new();
-    let engine = GPU.get_or_init(|| Engine::new(BackendChoice::Gpu).map_err(|e| e.to_string()));
-    match engine {
-        Ok(e) => e.gpu_backend().map(|g| g as &dyn Kernels),
-        Err(reason) => {
-            if std::env::var("SURROGATE_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("SURROGATE_REQUIRE_GPU=1 but the GPU backend is unavailable: {reason}");
-            }
-            eprintln!("skipping GPU: {reason}");
-            None
-        }
-    }
-}
+mod common;
+use common::{cpu, gpu};
 
 #[derive(Debug, Default)]
 struct Figures {

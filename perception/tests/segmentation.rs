@@ -2,13 +2,12 @@
 //! on the simulated busy box, on every backend.
 
 use std::collections::BTreeMap;
-use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use surrogate_compute::normals::NormalParams;
-use surrogate_compute::{BackendChoice, Cloud, DepthImage, Engine, Intrinsics, Kernels, Plane, Point3};
+use surrogate_compute::{Cloud, DepthImage, Intrinsics, Kernels, Plane, Point3};
 use surrogate_perception::segmentation::{
     PixelRect, SegmentationError, SelectOp, Selection, SuggestParams, Suggestion, SuggestionCursor, ViewCamera,
     normals_for_selection, suggest_segments,
@@ -17,28 +16,8 @@ use surrogate_sim::{MechanismKind, RenderedFrame, Renderer, Scene, VirtualKinect
 
 // ---------------------------------------------------------------- backends
 
-fn cpu() -> &'static dyn Kernels {
-    static CPU: OnceLock<Engine> = OnceLock::new();
-    CPU.get_or_init(Engine::cpu).cpu_backend()
-}
-
-/// The GPU backend itself (never the engine, whose CPU fallback would hide a broken GPU
-/// path); `None` with the reason printed when there is no adapter, unless
-/// `SURROGATE_REQUIRE_GPU=1`.
-fn gpu() -> Option<&'static dyn Kernels> {
-    static GPU: OnceLock<Result<Engine, String>> = OnceLock::new();
-    let engine = GPU.get_or_init(|| Engine::new(BackendChoice::Gpu).map_err(|e| e.to_string()));
-    match engine {
-        Ok(e) => e.gpu_backend().map(|g| g as &dyn Kernels),
-        Err(reason) => {
-            if std::env::var("SURROGATE_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("SURROGATE_REQUIRE_GPU=1 but the GPU backend is unavailable: {reason}");
-            }
-            eprintln!("skipping GPU: {reason}");
-            None
-        }
-    }
-}
+mod common;
+use common::{cpu, gpu};
 
 /// How big a case is per backend: lavapipe on a 2-core CI machine is slow.
 #[derive(Clone, Copy)]

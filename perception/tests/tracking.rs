@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Point3 as NPoint3, Vector3};
 use surrogate_compute::normals::NormalParams;
-use surrogate_compute::{BackendChoice, Cloud, DepthImage, Engine, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, DepthImage, Intrinsics, Kernels, Point3};
 use surrogate_perception::tracking::{Prediction, TrackState, TrackUpdate, Tracker, TrackerParams, TrackingError};
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
 
@@ -15,25 +15,8 @@ const K: Intrinsics = Intrinsics::KINECT_640X480;
 const FRAME_RATE_HZ: f64 = 30.0;
 const LEVER_RATE_RAD_PER_S: f64 = 30.0 * std::f64::consts::PI / 180.0;
 
-fn cpu() -> &'static dyn Kernels {
-    static CPU: OnceLock<Engine> = OnceLock::new();
-    CPU.get_or_init(Engine::cpu).cpu_backend()
-}
-
-/// The GPU backend itself, never the engine (its CPU fallback would hide a broken GPU path).
-fn gpu() -> Option<&'static dyn Kernels> {
-    static GPU: OnceLock<Result<Engine, String>> = OnceLock::new();
-    match GPU.get_or_init(|| Engine::new(BackendChoice::Gpu).map_err(|e| e.to_string())) {
-        Ok(e) => e.gpu_backend().map(|g| g as &dyn Kernels),
-        Err(reason) => {
-            if std::env::var("SURROGATE_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("SURROGATE_REQUIRE_GPU=1 but the GPU backend is unavailable: {reason}");
-            }
-            eprintln!("skipping GPU: {reason}");
-            None
-        }
-    }
-}
+mod common;
+use common::{cpu, gpu};
 
 /// One rendered frame as the tracker sees it, with its truth.
 struct LiveFrame {

@@ -93,21 +93,16 @@ impl SessionApi {
                     }
                 }
                 AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute => {
-                    return self.no_planner_step(step);
+                    return self.no_planner(&step);
                 }
             }
         }
         Ok(())
     }
 
-    fn no_planner(&self, command: &Command) -> Result<(), ServiceError> {
-        self.session
-            .update(&Update::Fault(format!("{command:?} needs the planner service, which is not connected")))?;
-        Ok(())
-    }
-
-    fn no_planner_step(&self, step: AutoStep) -> Result<(), ServiceError> {
-        self.session.update(&Update::Fault(format!("{step:?} needs the planner service, which is not connected")))?;
+    /// Records that a command or step needs the planner, which this service does not call yet.
+    fn no_planner(&self, what: &dyn std::fmt::Debug) -> Result<(), ServiceError> {
+        self.session.update(&Update::Fault(format!("{what:?} needs the planner service, which is not connected")))?;
         Ok(())
     }
 

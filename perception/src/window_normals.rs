@@ -1,0 +1,47 @@
+//! Window normals of one pixel box of an organised cloud: the segment suggestions and the
+//! tracker read normals only there, and a 640x480 frame's full normals cost several times
+//! the work that uses them.
+
+use surrogate_compute::{Cloud, ComputeError, Kernels, Point3};
+
+/// A box of pixels, `u0..u0 + width` by `v0..v0 + height`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct PixelBox {
+    pub u0: u32,
+    pub v0: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Writes the window normals of `cloud`'s pixels in `b` into `out` (one per pixel of the
+/// frame); nothing else in `out` changes. They are computed on a crop grown by the normal
+/// window, so the pixels on the box's border see the same neighbours as in the full frame and
+/// the values equal `k.normals_organized(cloud, params)` there.
+pub(crate) fn normals_in_box(
+    k: &dyn Kernels,
+    cloud: &Cloud,
+    b: PixelBox,
+    params: &surrogate_compute::normals::NormalParams,
+    out: &mut [Point3],
+) -> Result<(), ComputeError> {
+    let w = cloud.width as usize;
+    let g = params.window_radius_px;
+    let (cu0, cv0) = (b.u0.saturating_sub(g), b.v0.saturating_sub(g));
+    let cu1 = (b.u0 + b.width + g).min(cloud.width);
+    let cv1 = (b.v0 + b.height + g).min(cloud.height);
+    let cw = (cu1 - cu0) as usize;
+    let mut crop = Vec::with_capacity(cw * (cv1 - cv0) as usize);
+    for v in cv0..cv1 {
+        let row = v as usize * w;
+        crop.extend_from_slice(&cloud.points[row + cu0 as usize..row + cu1 as usize]);
+    }
+    let crop = Cloud { width: cu1 - cu0, height: cv1 - cv0, points: crop };
+    let crop_normals = k.normals_organized(&crop, params)?;
+    let du = (b.u0 - cu0) as usize;
+    for v in b.v0..b.v0 + b.height {
+        let from = (v - cv0) as usize * cw + du;
+        let row = v as usize * w + b.u0 as usize;
+        out[row..row + b.width as usize].copy_from_slice(&crop_normals[from..from + b.width as usize]);
+    }
+    Ok(())
+}

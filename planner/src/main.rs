@@ -28,9 +28,25 @@ struct Cli {
     /// PR2 torso height, metres (locked while the arm plans).
     #[arg(long, default_value_t = 0.15)]
     torso_m: f64,
+    /// PR2 head pan, radians (locked; the head's links are obstacles for the arm).
+    #[arg(long, default_value_t = 0.0)]
+    head_pan_rad: f64,
+    /// PR2 head tilt, radians.
+    #[arg(long, default_value_t = 0.72)]
+    head_tilt_rad: f64,
+    /// Where the simulated right arm starts: `home` (elbow bent in front of the torso) or
+    /// `tucked` (the PR2's standard tuck, clear of a table the robot stands close to).
+    #[arg(long, value_enum, default_value = "home")]
+    start: Start,
     /// Simulator endpoint whose mechanisms follow the gripper, e.g. http://127.0.0.1:50051.
     #[arg(long)]
     simulator: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Start {
+    Home,
+    Tucked,
 }
 
 #[tokio::main]
@@ -48,7 +64,10 @@ async fn main() -> anyhow::Result<()> {
             (model, config)
         }
         None => {
-            let mut config = PlannerConfig::pr2_right_arm(cli.torso_m);
+            let mut config = PlannerConfig::pr2_right_arm_with_head(cli.torso_m, cli.head_pan_rad, cli.head_tilt_rad);
+            if cli.start == Start::Tucked {
+                config.home = surrogate_planner::planner::PR2_RIGHT_TUCKED.to_vec();
+            }
             config.base_link = cli.base_link.clone();
             config.tip_link = cli.tip_link.clone();
             (RobotModel::pr2(), config)

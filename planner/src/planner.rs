@@ -38,6 +38,11 @@ pub const PR2_LEFT_TUCKED: [(&str, f64); 7] = [
     ("l_wrist_roll_joint", -0.0864407),
 ];
 
+/// PR2 tuck pose of the right arm (pr2_tuckarm's values, elbow at its limit): forearm across
+/// the chest, clear of a table the robot stands close to, where [`PR2_RIGHT_HOME`] (hand at
+/// table height 0.5 m ahead) would be inside the busy box.
+pub const PR2_RIGHT_TUCKED: [f64; 7] = [-0.023593, 1.10728, -1.5566882, -2.1, -1.4175, -1.8417, 0.21436];
+
 /// Right-arm home: elbow bent, hand in front of the torso below the table height.
 pub const PR2_RIGHT_HOME: [f64; 7] = [-1.2, 0.6, -1.5, -1.7, 0.0, -0.6, 0.0];
 
@@ -65,10 +70,16 @@ impl PlannerConfig {
     /// The PR2's right arm from `base_link` with the torso at `torso_m` (locked), the left arm
     /// tucked, the head at the pose the simulated Kinect uses and the gripper half open.
     pub fn pr2_right_arm(torso_m: f64) -> Self {
+        Self::pr2_right_arm_with_head(torso_m, 0.0, 0.72)
+    }
+
+    /// [`PlannerConfig::pr2_right_arm`] with the head at another pan and tilt (radians), e.g.
+    /// the simulated Kinect's `HeadPose` when the robot stands elsewhere.
+    pub fn pr2_right_arm_with_head(torso_m: f64, head_pan_rad: f64, head_tilt_rad: f64) -> Self {
         let mut joint_values: Vec<(String, f64)> = vec![
             ("torso_lift_joint".into(), torso_m),
-            ("head_pan_joint".into(), 0.0),
-            ("head_tilt_joint".into(), 0.72),
+            ("head_pan_joint".into(), head_pan_rad),
+            ("head_tilt_joint".into(), head_tilt_rad),
             ("r_gripper_l_finger_joint".into(), 0.3),
             ("l_gripper_l_finger_joint".into(), 0.0),
         ];

@@ -39,6 +39,28 @@ impl Default for RrtOptions {
     }
 }
 
+/// Largest joint offset (rad or m) tried when freeing a start in contact, and the tries.
+const START_FIX_MAX_OFFSET: f64 = 0.3;
+const START_FIX_TRIES: usize = 300;
+
+/// A collision-free configuration near `start`, searched in growing neighbourhoods.
+fn free_start_near(checker: &CollisionChecker, start: &[f64], seed: u64) -> Option<Vec<f64>> {
+    let chain = checker.chain();
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed);
+    for i in 0..START_FIX_TRIES {
+        let radius = START_FIX_MAX_OFFSET * (i + 1) as f64 / START_FIX_TRIES as f64;
+        let q: Vec<f64> = start
+            .iter()
+            .zip(&chain.joints)
+            .map(|(&v, j)| (v + rng.random_range(-radius..=radius)).clamp(j.lower, j.upper))
+            .collect();
+        if checker.contact(&q).is_none() {
+            return Some(q);
+        }
+    }
+    None
+}
+
 /// How a plan was found.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PlanStats {
@@ -126,7 +148,15 @@ pub fn plan(
     chain.check_config("start", start)?;
     chain.check_config("goal", goal)?;
     if let Some(c) = checker.contact(start) {
-        return Err(PlannerError::InCollision { which: "start".into(), detail: c.to_string() });
+        // The arm already touches something (it just let go of a part, or the scene moved
+        // under it): start from the nearest free configuration, as MoveIt's start-state
+        // fix does; the first, short edge leaves the contact.
+        let Some(free) = free_start_near(checker, start, options.rng_seed) else {
+            return Err(PlannerError::InCollision { which: "start".into(), detail: c.to_string() });
+        };
+        let (mut path, stats) = plan(checker, &free, goal, options)?;
+        path.insert(0, start.to_vec());
+        return Ok((path, stats));
     }
     if let Some(c) = checker.contact(goal) {
         return Err(PlannerError::InCollision { which: "goal".into(), detail: c.to_string() });

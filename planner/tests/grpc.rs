@@ -231,11 +231,14 @@ async fn plan_execute_stream_and_grasps() {
                 thickness_m: 0.03,
             }),
             max_grasps: 5,
+            check_reach: true,
         })
         .await
         .unwrap()
         .into_inner();
     assert!(!grasps.grasps.is_empty());
+    // A box at 0.7 m in front of the right arm: some of its grasps are within reach.
+    assert!(grasps.grasps.iter().any(|g| g.reachable), "no reachable grasp");
     assert!(grasps.grasps.iter().all(|g| (0.0..=1.0).contains(&g.quality) && g.opening_m <= 0.09));
     beat.abort();
 }
@@ -274,7 +277,13 @@ async fn preview_executes_and_moves_the_simulated_mechanism() {
                 distance_m: 0.04,
             })),
             velocity_scale: 1.0,
-            mechanism: Some(pb::HeldMechanism { name: "drawer".into(), initial_value: 0.1, lower: 0.0, upper: 0.16 }),
+            mechanism: Some(pb::HeldMechanism {
+                name: "drawer".into(),
+                initial_value: 0.1,
+                lower: 0.0,
+                upper: 0.16,
+                ..Default::default()
+            }),
             ..Default::default()
         })
         .await
@@ -383,6 +392,7 @@ async fn busy_box_scene_grasps_and_auto_grasp_plan() {
             plane_normal: Some(pb::Vector3 { x: normal.x, y: normal.y, z: normal.z }),
             support: Some(table),
             max_grasps: 50,
+            check_reach: false,
         })
         .await
         .unwrap()

@@ -296,7 +296,7 @@ fn nv(v: &NVector3<f64>) -> Vector3 {
 }
 
 /// The segment's pixel indices: the current suggestion's, or the selection's.
-fn segment_indices(s: &SelectionSession, use_selection: bool, id: u64) -> Result<Vec<u32>, ServiceError> {
+pub(crate) fn segment_indices(s: &SelectionSession, use_selection: bool, id: u64) -> Result<Vec<u32>, ServiceError> {
     if use_selection {
         if s.selection.is_empty() {
             return Err(ServiceError::invalid("selection_id", format!("selection {id} is empty")));

@@ -14,6 +14,7 @@ pub mod perception;
 pub mod recording;
 pub mod server;
 pub mod session_api;
+pub mod session_robot;
 pub mod simulator_api;
 pub mod sources;
 

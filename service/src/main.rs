@@ -15,7 +15,7 @@ use surrogate_service::server::{self, ServerConfig};
 use surrogate_service::sources::SourceConfig;
 use surrogate_service::sources::replay::ReplayConfig;
 use surrogate_service::sources::sim::SimConfig;
-use surrogate_sim::{NoiseModel, Scene, Script};
+use surrogate_sim::{NoiseModel, Script};
 
 #[derive(Debug, Parser)]
 #[command(name = "surrogate", version, about = "Surrogate gRPC service and simulated busy box")]
@@ -94,6 +94,10 @@ struct ServeArgs {
     /// from it (with the robot stopped until the supervisor confirms). Default: memory only.
     #[arg(long, value_name = "PATH")]
     journal: Option<std::path::PathBuf>,
+    /// The planner service the supervised tasks plan and move through, e.g.
+    /// http://127.0.0.1:50061 (`surrogate-planner`). Without it a task stops before grasps.
+    #[arg(long, value_name = "URL")]
+    planner: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -112,6 +116,11 @@ struct SimArgs {
     /// A random but valid layout from the seed instead of the default one.
     #[arg(long)]
     random_layout: bool,
+    /// The busy box laid out for the PR2's right arm and the supervised tasks (the robot
+    /// closer and to the left, torso 0.3 m, head tilt 0.9 rad; run the planner with
+    /// `--torso-m 0.3 --head-tilt-rad 0.9 --start tucked`).
+    #[arg(long)]
+    tasks_layout: bool,
     /// Frames per second (simulated time advances 1/rate per frame).
     #[arg(long, default_value_t = 15.0)]
     rate_hz: f64,
@@ -150,6 +159,7 @@ impl SimArgs {
         Ok(SimConfig {
             seed: self.seed,
             random_layout: self.random_layout,
+            tasks_layout: self.tasks_layout,
             rate_hz: self.rate_hz,
             noise: match self.noise {
                 NoiseChoice::Kinect => NoiseModel::kinect(),
@@ -188,6 +198,7 @@ fn serve(args: ServeArgs, source: SourceConfig) -> anyhow::Result<()> {
         source,
         ring_capacity: args.ring_frames,
         session_journal: args.journal.clone(),
+        planner: args.planner.clone(),
         ..ServerConfig::default()
     };
     tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(server::run(config))
@@ -238,15 +249,14 @@ fn real_main() -> anyhow::Result<()> {
         }
         Command::Sim { command: SimCommand::Scene { sim } } => {
             let config = sim.config()?;
-            let scene =
-                if config.random_layout { Scene::random_busy_box(config.seed) } else { Scene::default_busy_box() };
+            let (scene, camera) = config.scene_and_camera()?;
             config.script.validate(&scene).context("--animate")?;
-            let camera = surrogate_sim::VirtualKinect::default_pr2();
             let truth = scene.truth(0, 0.0, &camera.base_from_camera);
             let k = camera.intrinsics;
             let out = serde_json::json!({
                 "seed": config.seed,
                 "random_layout": config.random_layout,
+                "tasks_layout": config.tasks_layout,
                 "camera": {"width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy},
                 "base_from_camera": truth.base_from_camera,
                 "mechanisms": truth.mechanisms,

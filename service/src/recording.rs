@@ -35,6 +35,8 @@ pub struct RecordingMeta {
     pub depth_units_per_metre: f64,
     pub seed: u64,
     pub random_layout: bool,
+    #[serde(default)]
+    pub tasks_layout: bool,
     pub rate_hz: f64,
     pub script: Script,
     pub labels: Vec<LabelInfo>,
@@ -125,6 +127,7 @@ pub fn record(dir: &Path, config: &SimConfig, frames: u64, mut progress: impl Fn
         depth_units_per_metre: DEPTH_UNITS_PER_METRE,
         seed: config.seed,
         random_layout: config.random_layout,
+        tasks_layout: config.tasks_layout,
         rate_hz: config.rate_hz,
         script: config.script.clone(),
         labels: sim.labels().to_vec(),

@@ -69,6 +69,9 @@ pub struct ServerConfig {
     pub ring_capacity: usize,
     /// The world model's journal; `None` keeps it in memory only.
     pub session_journal: Option<std::path::PathBuf>,
+    /// The planner service the session plans and moves through (e.g.
+    /// `http://127.0.0.1:50061`); `None`: the session stops before grasps.
+    pub planner: Option<String>,
 }
 
 impl Default for ServerConfig {
@@ -84,6 +87,7 @@ impl Default for ServerConfig {
             source: SourceConfig::None,
             ring_capacity: DEFAULT_RING_CAPACITY,
             session_journal: None,
+            planner: None,
         }
     }
 }
@@ -137,7 +141,7 @@ pub async fn serve_with_listener(
     ))
     .max_decoding_message_size(config.max_message_bytes)
     .max_encoding_message_size(config.max_message_bytes);
-    let simulator = SimulatorServiceServer::new(SimulatorApi::new(sim_handle, source_name));
+    let simulator = SimulatorServiceServer::new(SimulatorApi::new(sim_handle.clone(), source_name));
     let world = match &config.session_journal {
         Some(path) => {
             let (session, torn) = surrogate_session::Session::with_journal(path)
@@ -149,7 +153,14 @@ pub async fn serve_with_listener(
         }
         None => surrogate_session::Session::in_memory(),
     };
-    let session = SessionServiceServer::new(SessionApi::new(world, api.clone(), stop_tx.subscribe()));
+    let mut session_api = SessionApi::new(world, api.clone(), stop_tx.subscribe()).with_sim(sim_handle.clone());
+    if let Some(url) = &config.planner {
+        let link = crate::session_robot::RobotLink::connect_lazy(url)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("the planner address {url}"))?;
+        session_api = session_api.with_robot(link);
+    }
+    let session = SessionServiceServer::new(session_api);
     let perception = PerceptionServiceServer::new(api)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);

@@ -7,10 +7,11 @@
 //! grants the robot follow. The command's answer waits for all of that, so a scripted
 //! supervisor sees the results of each command when it returns; watchers see every step.
 //!
-//! Grasps, plans and execution belong to the planner service (issue 5); until one is
-//! connected the world model records a fault for them and stays where it is.
+//! Grasps, plans and execution go to the planner service ([`crate::session_robot`]);
+//! without one connected the world model records a fault for them and stays where it is.
 
 use std::pin::Pin;
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3 as NPoint3, Vector3 as NVector3};
 use surrogate_proto::v1::session_service_server::SessionService;
@@ -29,6 +30,8 @@ use crate::affordance;
 use crate::error::ServiceError;
 use crate::frames::wire;
 use crate::perception::PerceptionApi;
+use crate::session_robot::RobotLink;
+use crate::sources::sim::SimHandle;
 
 /// Default goal of a fitted affordance: a quarter turn's half (revolute), or 10 cm.
 const DEFAULT_REVOLUTE_GOAL_RAD: f64 = std::f64::consts::FRAC_PI_4;
@@ -39,15 +42,31 @@ const MAX_AUTO_STEPS: usize = 16;
 /// The session service: the world model and the perception it drives.
 #[derive(Debug, Clone)]
 pub struct SessionApi {
-    session: Session,
-    perception: PerceptionApi,
+    pub(crate) session: Session,
+    pub(crate) perception: PerceptionApi,
     /// Turns true at shutdown: ends the watch streams, which never end by themselves.
     stop: tokio::sync::watch::Receiver<bool>,
+    /// The planner service: grasps, plans, execution.
+    pub(crate) robot: Option<RobotLink>,
+    /// The simulated busy box when it is the frame source (its simulated contact).
+    pub(crate) sim: Option<Arc<SimHandle>>,
 }
 
 impl SessionApi {
     pub fn new(session: Session, perception: PerceptionApi, stop: tokio::sync::watch::Receiver<bool>) -> Self {
-        Self { session, perception, stop }
+        Self { session, perception, stop, robot: None, sim: None }
+    }
+
+    /// Grasps, plans and motion through this planner.
+    pub fn with_robot(mut self, robot: RobotLink) -> Self {
+        self.robot = Some(robot);
+        self
+    }
+
+    /// The simulated busy box behind the frames, for its simulated contact.
+    pub fn with_sim(mut self, sim: Option<Arc<SimHandle>>) -> Self {
+        self.sim = sim;
+        self
     }
 
     pub fn session(&self) -> &Session {
@@ -66,8 +85,35 @@ impl SessionApi {
                 }
             }
             Command::Fit => self.fit().await?,
-            Command::PlanGrasps | Command::Preview | Command::Execute | Command::Resume | Command::ConfirmResume => {
+            Command::PlanGrasps | Command::Preview | Command::Execute | Command::Resume if self.robot.is_none() => {
                 self.no_planner(command)?;
+            }
+            Command::PlanGrasps => self.plan_grasps().await?,
+            Command::Preview => self.preview().await?,
+            Command::Execute => self.execute().await?,
+            Command::Jog { .. } if self.robot.is_none() => self.no_planner(command)?,
+            Command::Jog { joint, delta, holding_at_m } => self.jog(*joint, *delta, *holding_at_m).await?,
+            Command::Pause => {
+                if let Some(r) = &self.robot {
+                    r.pause().await?;
+                }
+            }
+            Command::Resume => {
+                if let Some(r) = &self.robot {
+                    r.resume().await?;
+                }
+            }
+            Command::Cancel => {
+                if let Some(r) = &self.robot {
+                    r.cancel().await?;
+                }
+            }
+            Command::ConfirmResume => {
+                // Whatever the previous process left moving stops before anything is planned.
+                if let Some(r) = &self.robot {
+                    r.stop_all().await?;
+                }
+                self.rebind_after_restart().await?;
             }
             _ => {}
         }
@@ -92,8 +138,17 @@ impl SessionApi {
                         return Ok(());
                     }
                 }
-                AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute => {
+                AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute
+                    if self.robot.is_none() =>
+                {
                     return self.no_planner(&step);
+                }
+                AutoStep::PlanGrasps => self.plan_grasps().await?,
+                AutoStep::PickGrasp => self.pick_grasp().await?,
+                AutoStep::Preview => self.preview().await?,
+                AutoStep::Execute => {
+                    self.session.auto_step(step)?;
+                    self.execute().await?;
                 }
             }
         }
@@ -143,6 +198,47 @@ impl SessionApi {
                 .collect();
             self.session.update(&Update::Suggestions(list))?;
         }
+        Ok(())
+    }
+
+    /// After a restart the selection (and its frame) are gone: make it again, rectangle by
+    /// rectangle, on the latest frame, and step to the suggestion the task had.
+    async fn rebind_after_restart(&self) -> Result<(), ServiceError> {
+        let state = self.session.snapshot();
+        if state.selection_id.is_some_and(|id| self.perception.sessions().get(id).is_ok())
+            || state.selection_ops.is_empty()
+        {
+            return Ok(());
+        }
+        // A service just started may not have its first frame yet.
+        let store = self.perception.frames()?;
+        for _ in 0..100 {
+            if store.latest().is_some() {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+        let (mut selection_id, mut frame_id) = (0, 0);
+        for (op, r) in &state.selection_ops {
+            let op = match op {
+                RectOp::Add => pb::SelectOp::Add,
+                RectOp::Intersect => pb::SelectOp::Intersect,
+                RectOp::Remove => pb::SelectOp::Remove,
+                RectOp::Clear => pb::SelectOp::Clear,
+            };
+            let rect = pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max };
+            let req = SelectRequest { selection_id, frame_id, op: op as i32, rect: Some(rect), view: None };
+            let resp = affordance::select(&self.perception, req).await.map_err(status_to_error)?;
+            (selection_id, frame_id) = (resp.selection_id, resp.frame_id);
+        }
+        if !state.suggestions.is_empty() {
+            let req = SuggestSegmentsRequest { selection_id, ..Default::default() };
+            affordance::suggest_segments(&self.perception, req).await.map_err(status_to_error)?;
+            for _ in 0..state.current_suggestion.unwrap_or(0) {
+                affordance::step_suggestion(&self.perception, StepSuggestionRequest { selection_id, step: 1 })?;
+            }
+        }
+        self.session.update(&Update::Rebound { frame_id, selection_id })?;
         Ok(())
     }
 
@@ -207,7 +303,7 @@ fn hypothesis_in_base(h: &pb::JointHypothesis) -> Option<HypothesisSummary> {
     Some(HypothesisSummary { affordance, score: h.score, description: h.evidence.clone() })
 }
 
-fn status_to_error(s: Status) -> ServiceError {
+pub(crate) fn status_to_error(s: Status) -> ServiceError {
     match s.code() {
         tonic::Code::InvalidArgument => ServiceError::invalid("request", s.message()),
         tonic::Code::NotFound => ServiceError::NotFound(s.message().to_string()),
@@ -291,6 +387,11 @@ fn decode_action(action: Option<Action>) -> Result<Command, ServiceError> {
         Action::Cancel(_) => Command::Cancel,
         Action::ConfirmResume(_) => Command::ConfirmResume,
         Action::NewTask(_) => Command::NewTask,
+        Action::JogJoint(j) => Command::Jog {
+            joint: j.joint_index,
+            delta: j.delta,
+            holding_at_m: j.holding_at_in_base.map(|v| [v.x, v.y, v.z]),
+        },
     })
 }
 
@@ -384,12 +485,25 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
         chosen_hypothesis: s.chosen_hypothesis.map(|i| i as u32),
         affordance_proposed: s.affordance_proposed.as_ref().map(encode_affordance),
         affordance: s.affordance.as_ref().map(encode_affordance),
-        grasps: s.grasps.iter().map(|g| pb::GraspSummary { quality: g.quality, reason: g.reason.clone() }).collect(),
+        grasps: s
+            .grasps
+            .iter()
+            .map(|g| pb::GraspSummary {
+                quality: g.quality,
+                reason: g.reason.clone(),
+                position_in_base: Some(wire::vector3(g.position_m)),
+                approach_in_base: Some(wire::vector3(g.approach)),
+                reachable: g.reachable,
+            })
+            .collect(),
         chosen_grasp: s.chosen_grasp.map(|i| i as u32),
         plan: s.plan.as_ref().map(|p| pb::PlanSummary {
             waypoints: p.waypoints,
             duration_s: p.duration_s,
             reachable_fraction: p.reachable_fraction,
+            tool_path_in_base: p.tool_path_m.iter().map(|&q| wire::vector3(q)).collect(),
+            joint_path: p.joint_path.iter().map(|q| pb::JointWaypoint { positions: q.clone() }).collect(),
+            grasp_waypoint: p.grasp_waypoint,
         }),
         progress: s.progress.map(|p| pb::ExecutionProgress { fraction: p.fraction, time_s: p.time_s }),
         estimate: s.estimate.as_ref().map(|e| pb::EstimateSummary {
@@ -461,6 +575,29 @@ impl SessionService for SessionApi {
         }
         let state = self.session.snapshot();
         Ok(Response::new(CommandResponse { version: state.version, duplicate, phase: phase(state.phase) as i32 }))
+    }
+
+    async fn heartbeat(
+        &self,
+        req: Request<pb::SessionHeartbeatRequest>,
+    ) -> Result<Response<pb::SessionHeartbeatResponse>, Status> {
+        let client = req.into_inner().client_id;
+        if client.is_empty() {
+            return Err(ServiceError::missing("client_id").into());
+        }
+        let holder = self.session.snapshot().controller.clone();
+        if holder.as_deref() != Some(client.as_str()) {
+            let holder = holder.as_deref().unwrap_or("nobody");
+            return Err(ServiceError::PermissionDenied(format!(
+                "{client} does not hold control ({holder} does): only the controlling client's heartbeat keeps the arm moving"
+            ))
+            .into());
+        }
+        let Some(robot) = &self.robot else {
+            return Ok(Response::new(pb::SessionHeartbeatResponse { heartbeat_timeout_ms: 0, forwarded: false }));
+        };
+        let timeout_ms = robot.heartbeat().await?;
+        Ok(Response::new(pb::SessionHeartbeatResponse { heartbeat_timeout_ms: timeout_ms, forwarded: true }))
     }
 }
 

@@ -171,6 +171,15 @@ pub struct HypothesisSummary {
 pub struct GraspSummary {
     pub quality: f64,
     pub reason: String,
+    /// Where the tool centre closes, base frame, metres.
+    #[serde(default)]
+    pub position_m: [f64; 3],
+    /// Unit approach direction (the tool's x axis), base frame.
+    #[serde(default)]
+    pub approach: [f64; 3],
+    /// The arm can take it (inverse kinematics of the pre-grasp and the grasp).
+    #[serde(default)]
+    pub reachable: bool,
 }
 
 /// The planned motion, as previewed.
@@ -180,6 +189,15 @@ pub struct PlanSummary {
     pub duration_s: f64,
     /// Fraction of the requested motion the arm can reach.
     pub reachable_fraction: f64,
+    /// The tool centre along the affordance motion, base frame, metres (for the views).
+    #[serde(default)]
+    pub tool_path_m: Vec<[f64; 3]>,
+    /// The arm's joint path, approach then motion (subsampled), planner joint order.
+    #[serde(default)]
+    pub joint_path: Vec<Vec<f64>>,
+    /// Index in `joint_path` where the motion with the part starts.
+    #[serde(default)]
+    pub grasp_waypoint: u32,
 }
 
 /// Execution progress.
@@ -291,12 +309,19 @@ pub enum Command {
     ConfirmResume,
     /// Start a new task (keeps autonomy and control).
     NewTask,
+    /// Teleoperation at the manual level: one joint moves by `delta` (radians or metres);
+    /// with `holding_at_m` the closed gripper holds the part there.
+    Jog {
+        joint: u32,
+        delta: f64,
+        holding_at_m: Option<[f64; 3]>,
+    },
 }
 
 impl Command {
     /// Commands that make the robot move.
     pub fn is_motion(&self) -> bool {
-        matches!(self, Command::Execute | Command::Resume | Command::ConfirmResume)
+        matches!(self, Command::Execute | Command::Resume | Command::ConfirmResume | Command::Jog { .. })
     }
 
     fn name(&self) -> &'static str {
@@ -323,6 +348,7 @@ impl Command {
             Command::Cancel => "cancel",
             Command::ConfirmResume => "confirm_resume",
             Command::NewTask => "new_task",
+            Command::Jog { .. } => "jog_joint",
         }
     }
 }
@@ -354,6 +380,14 @@ pub enum Update {
     },
     /// Something failed outside the state machine (a planner error, ...): logged.
     Fault(String),
+    /// The robot stopped by itself mid-motion (e.g. the supervisor's heartbeat went
+    /// stale); the task pauses until the supervisor resumes or cancels.
+    Halted(String),
+    /// After a restart the task's selection was made again on a fresh frame.
+    Rebound {
+        frame_id: u64,
+        selection_id: u64,
+    },
 }
 
 /// One accepted input and the state after it.
@@ -555,7 +589,26 @@ impl WorldModel {
                 format!("selection: {op:?}")
             }
             Command::NextSuggestion | Command::PreviousSuggestion => {
-                self.require(command, phase == Phase::Suggested, "there are no suggestions to step through")?;
+                // Until there is a plan, stepping goes back to the suggestions: what was
+                // built on the previous segment goes.
+                self.require(
+                    command,
+                    !self.state.suggestions.is_empty()
+                        && matches!(
+                            phase,
+                            Phase::Suggested
+                                | Phase::SegmentAccepted
+                                | Phase::AffordanceSet
+                                | Phase::GraspsReady
+                                | Phase::GraspChosen
+                                | Phase::Previewed
+                        ),
+                    "there are no suggestions to step through (or the arm has a plan under way)",
+                )?;
+                if phase != Phase::Suggested {
+                    self.clear_after_segment();
+                    self.state.phase = Phase::Suggested;
+                }
                 let n = self.state.suggestions.len();
                 let cur = self.state.current_suggestion.unwrap_or(0);
                 let next = if matches!(command, Command::NextSuggestion) { (cur + 1) % n } else { (cur + n - 1) % n };
@@ -725,15 +778,45 @@ impl WorldModel {
             }
             Command::ConfirmResume => {
                 self.require(command, phase == Phase::Interrupted, "the task was not interrupted")?;
-                // The plan was made from where the arm was; plan again from where it is.
-                self.invalidate_plan();
-                self.state.phase = if self.state.grasps.is_empty() { Phase::AffordanceSet } else { Phase::GraspChosen };
-                "supervisor confirmed after the restart: plan again from the arm's pose".to_string()
+                // Grasps and plan were made from where the arm and the scene were: the robot
+                // plans them again from where they are now; the affordance stands.
+                if self.state.affordance.is_some() {
+                    self.invalidate_grasps();
+                } else {
+                    self.invalidate_plan();
+                    self.state.phase =
+                        if self.state.segment_points.is_some() { Phase::SegmentAccepted } else { Phase::Selecting };
+                }
+                "supervisor confirmed after the restart: grasps and plan again from the arm's pose".to_string()
             }
             Command::NewTask => {
                 self.require(command, !matches!(phase, Phase::Executing), "pause or cancel the motion first")?;
                 self.reset_task();
                 "new task".to_string()
+            }
+            Command::Jog { joint, delta, holding_at_m } => {
+                self.require(
+                    command,
+                    level == AutonomyLevel::Manual,
+                    "joint-by-joint teleoperation is for the manual level",
+                )?;
+                self.require(
+                    command,
+                    !matches!(phase, Phase::Executing | Phase::Paused | Phase::Interrupted),
+                    "a plan is under way: cancel it first",
+                )?;
+                if !(delta.is_finite() && *delta != 0.0 && delta.abs() <= 1.0) {
+                    return Err(SessionError::invalid(
+                        "jog_joint.delta",
+                        format!("{delta}: must be non-zero, at most 1 in size"),
+                    ));
+                }
+                if let Some(p) = holding_at_m
+                    && !p.iter().all(|c| c.is_finite())
+                {
+                    return Err(SessionError::invalid("jog_joint.holding_at_in_base", "must be finite"));
+                }
+                format!("jog joint {joint} by {delta:+.3}{}", if holding_at_m.is_some() { " holding" } else { "" })
             }
         };
         Ok(event)
@@ -765,9 +848,15 @@ impl WorldModel {
     }
 
     fn clear_after_selection(&mut self) {
+        self.state.suggestions.clear();
+        self.state.current_suggestion = None;
+        self.clear_after_segment();
+        self.state.estimate = None;
+    }
+
+    /// Everything built on the accepted segment.
+    fn clear_after_segment(&mut self) {
         let s = &mut self.state;
-        s.suggestions.clear();
-        s.current_suggestion = None;
         s.segment_points = None;
         s.hypotheses.clear();
         s.no_model_reason = None;
@@ -778,7 +867,6 @@ impl WorldModel {
         s.chosen_grasp = None;
         s.plan = None;
         s.progress = None;
-        s.estimate = None;
     }
 
     fn reset_task(&mut self) {
@@ -890,6 +978,21 @@ impl WorldModel {
                 format!("execution {}: {reason}", if *success { "succeeded" } else { "failed" })
             }
             Update::Fault(reason) => format!("fault: {reason}"),
+            Update::Rebound { frame_id, selection_id } => {
+                if matches!(phase, Phase::Executing | Phase::Paused) {
+                    return Err(stale("a new frame for the selection"));
+                }
+                self.state.frame_id = Some(*frame_id);
+                self.state.selection_id = Some(*selection_id);
+                format!("selection made again on frame {frame_id} (selection {selection_id})")
+            }
+            Update::Halted(reason) => {
+                if phase != Phase::Executing {
+                    return Err(stale("a stop"));
+                }
+                self.state.phase = Phase::Paused;
+                format!("robot stopped: {reason}")
+            }
         })
     }
 

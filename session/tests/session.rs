@@ -36,13 +36,32 @@ fn fitted() -> Update {
 
 fn grasps() -> Update {
     Update::Grasps(vec![
-        GraspSummary { quality: 0.9, reason: "antipodal".into() },
-        GraspSummary { quality: 0.4, reason: "narrow".into() },
+        GraspSummary {
+            quality: 0.9,
+            reason: "antipodal".into(),
+            position_m: [0.7, 0.0, 0.8],
+            approach: [1.0, 0.0, 0.0],
+            reachable: true,
+        },
+        GraspSummary {
+            quality: 0.4,
+            reason: "narrow".into(),
+            position_m: [0.7, 0.1, 0.8],
+            approach: [1.0, 0.0, 0.0],
+            reachable: true,
+        },
     ])
 }
 
 fn plan() -> Update {
-    Update::Planned(PlanSummary { waypoints: 40, duration_s: 4.0, reachable_fraction: 1.0 })
+    Update::Planned(PlanSummary {
+        waypoints: 40,
+        duration_s: 4.0,
+        reachable_fraction: 1.0,
+        tool_path_m: vec![],
+        joint_path: vec![],
+        grasp_waypoint: 0,
+    })
 }
 
 struct Sup {
@@ -257,7 +276,7 @@ fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
     // Nothing moves until the supervisor confirms, and then only with a fresh plan.
     assert!(matches!(s.command("alice", "r1", &Command::Resume), Err(SessionError::FailedPrecondition { .. })));
     s.command("alice", "c1", &Command::ConfirmResume).unwrap();
-    assert_eq!(s.snapshot().phase, Phase::GraspChosen);
+    assert_eq!(s.snapshot().phase, Phase::AffordanceSet, "grasps and plan are made again");
     // Retried ids from before the restart still act once.
     assert_eq!(s.command("alice", "alice-1", &Command::TakeControl).unwrap(), None);
     drop(s);
@@ -269,12 +288,12 @@ fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
     drop(f);
     let (s, torn) = Session::with_journal(&path).unwrap();
     assert!(torn.is_some_and(|t| t.contains("torn")));
-    assert_eq!(s.snapshot().phase, Phase::GraspChosen);
-    s.command("alice", "n1", &Command::Preview).unwrap();
+    assert_eq!(s.snapshot().phase, Phase::AffordanceSet);
+    s.command("alice", "n1", &Command::PlanGrasps).unwrap();
     drop(s);
     let (s, torn) = Session::with_journal(&path).unwrap();
     assert!(torn.is_none(), "the torn line was cut off the file");
-    assert_eq!(s.snapshot().events.back().map(|e| e.text.as_str()), Some("plan requested"));
+    assert_eq!(s.snapshot().events.back().map(|e| e.text.as_str()), Some("grasps requested"));
 }
 
 #[tokio::test]

@@ -204,6 +204,10 @@ impl HeadPose {
     /// The pose the default busy box is laid out for.
     pub const DEFAULT: HeadPose = HeadPose { torso_lift_m: 0.15, head_pan_rad: 0.0, head_tilt_rad: 0.72 };
 
+    /// The pose [`crate::BusyBoxParams::right_arm_reach`] is laid out for: torso raised for the
+    /// right arm's reach, head turned and tilted so every mechanism stays in view.
+    pub const RIGHT_ARM_REACH: HeadPose = HeadPose { torso_lift_m: 0.3, head_pan_rad: 0.0, head_tilt_rad: 0.9 };
+
     /// Rejects non-finite values and values outside the PR2's joint limits.
     pub fn validate(&self) -> Result<(), SimError> {
         let check = |field: &str, v: f64, lo: f64, hi: f64| -> Result<(), SimError> {

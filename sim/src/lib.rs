@@ -28,8 +28,8 @@ pub use motion::{JointTrajectory, Script};
 pub use render::{RenderedFrame, Renderer};
 pub use scene::{
     BoxFlapParams, BusyBoxParams, DrawerParams, FaucetParams, Joint, JointKind, JointParams, LabelInfo, LeverParams,
-    Mechanism, MechanismKind, Placement, PlatformParams, RayHit, Rgb, Scene, SodaBoxParams, SteeringWheelParams,
-    TableParams, ValveParams,
+    Mechanism, MechanismKind, PR2_BASE_HALF_SIDE_M, PR2_BASE_HEIGHT_M, Placement, PlatformParams, RayHit, Rgb, Scene,
+    SodaBoxParams, SteeringWheelParams, TableParams, ValveParams,
 };
 pub use truth::{FrameTruth, MechanismTruth, Pose};
 

@@ -75,3 +75,21 @@ fn params_round_trip_and_bad_params_name_the_field() {
     bad.faucet.placement = bad.lever.placement;
     assert!(matches!(Scene::busy_box(&bad), Err(SimError::Overlap { .. })));
 }
+
+#[test]
+fn right_arm_reach_preset_is_valid_and_in_view() {
+    use surrogate_sim::{CameraIntrinsics, HeadPose, Renderer, VirtualKinect};
+    assert_eq!(BusyBoxParams::default().with_robot_moved_by(0.0, 0.0), BusyBoxParams::default());
+    let params = BusyBoxParams::right_arm_reach();
+    let scene = Scene::busy_box(&params).expect("the preset is valid");
+    let kinect = VirtualKinect::pr2_head(HeadPose::RIGHT_ARM_REACH, CameraIntrinsics::KINECT, NoiseModel::off())
+        .expect("head pose within limits");
+    let frame = Renderer::new(kinect).render(&scene, 0, 0.0, 0);
+    for m in &scene.mechanisms {
+        let n = common::count_labels(&frame, &m.moving_labels());
+        assert!(n >= 400, "{} shows only {n} moving pixels", m.name);
+    }
+    // Walking further in would put a table leg on the robot's base.
+    let too_close = BusyBoxParams::default().with_robot_moved_by(0.3, 0.2);
+    assert!(matches!(Scene::busy_box(&too_close), Err(SimError::InvalidParameter { field, .. }) if field == "table"));
+}

@@ -48,6 +48,16 @@ impl TestServer {
     /// an ephemeral loopback port).
     pub async fn start(engine: Engine, config: ServerConfig) -> anyhow::Result<Self> {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+        Self::start_on(listener, engine, config).await
+    }
+
+    /// Serve on a listener the caller bound (e.g. the port of a server it stopped, to
+    /// restart "the same" service).
+    pub async fn start_on(
+        listener: tokio::net::TcpListener,
+        engine: Engine,
+        config: ServerConfig,
+    ) -> anyhow::Result<Self> {
         let addr = listener.local_addr()?;
         let (tx, rx) = oneshot::channel::<()>();
         let cfg = config.clone();

@@ -6,6 +6,8 @@
 //!   table; exits non-zero on any failure.
 //! - `frames`: stream frames and summarise them (ids, skips, rate, valid
 //!   depth, the simulator's ground truth).
+//! - `tasks`: a scripted supervisor runs the busy-box tasks through the session
+//!   service at the approve and manual levels and reports each one.
 //!
 //! Every call carries a deadline (`Request::set_timeout`, which sends
 //! `grpc-timeout` so the server learns it too).
@@ -31,9 +33,9 @@ use tonic_health::pb::health_client::HealthClient;
 
 mod frames;
 
-/// Matches the server's default cap (64 MiB): responses can carry whole
-/// 640x480 clouds, above tonic's 4 MiB default.
-pub(crate) const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+use surrogate_cli::tasks;
+
+pub(crate) use surrogate_cli::MAX_MESSAGE_BYTES;
 
 /// Deadline of small calls (info, health).
 pub(crate) const SHORT_DEADLINE: Duration = Duration::from_secs(5);
@@ -80,6 +82,20 @@ enum Command {
         #[arg(long, default_value_t = 30)]
         wait_secs: u64,
     },
+    /// Run the busy-box tasks with a scripted supervisor (the service needs `--planner`).
+    Tasks {
+        #[arg(long, default_value = "http://127.0.0.1:50051")]
+        addr: String,
+        /// Comma-separated: flap, lever, soda, valve, drawer (default: all).
+        #[arg(long, default_value = "all")]
+        tasks: String,
+        /// Comma-separated levels: approve, manual, teleop (joint-by-joint baseline).
+        #[arg(long, default_value = "approve,manual")]
+        levels: String,
+        /// How long to wait for health SERVING, in seconds.
+        #[arg(long, default_value_t = 60)]
+        wait_secs: u64,
+    },
 }
 
 /// Errors print as one readable chain (no backtrace) and exit with 1.
@@ -110,6 +126,25 @@ fn real_main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Tasks { addr, tasks, levels, wait_secs } => rt.block_on(async {
+            let tasks = tasks::select_tasks(&tasks)?;
+            let modes = levels
+                .split(',')
+                .map(|l| match l.trim() {
+                    "approve" => Ok(tasks::Mode::Approve),
+                    "manual" => Ok(tasks::Mode::Manual),
+                    "teleop" => Ok(tasks::Mode::Teleop),
+                    other => anyhow::bail!("unknown level {other:?}: approve, manual or teleop"),
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let channel = wait_serving(&addr, Duration::from_secs(wait_secs)).await?;
+            let reports = tasks::run_all(channel, &tasks, &modes).await?;
+            let failed = reports.iter().filter(|r| !r.success).count();
+            if failed > 0 {
+                anyhow::bail!("{failed} of {} task runs failed", reports.len());
+            }
+            Ok(())
+        }),
         Command::Frames { addr, count, max_rate_hz, wait_secs } => rt.block_on(async {
             let wait = Duration::from_secs(wait_secs);
             let channel = wait_serving(&addr, wait).await?;

@@ -162,7 +162,13 @@ impl PlannerApi {
             ));
         }
         let rrt = RrtOptions { budget: Duration::from_secs_f64(budget_s), rng_seed: req.seed, ..RrtOptions::default() };
-        let ik = IkOptions { budget: Some(Duration::from_millis(200)), rng_seed: req.seed, ..IkOptions::default() };
+        // Bounded by attempts (and a generous time cap): a loaded machine gets the same answer.
+        let ik = IkOptions {
+            budget: Some(Duration::from_secs(2)),
+            max_attempts: PLAN_IK_ATTEMPTS,
+            rng_seed: req.seed,
+            ..IkOptions::default()
+        };
         let this = self.clone();
         let (motion_traj, motion_stats, grasp_index) = blocking(move || {
             let mut planner = lock(&this.shared.planner)?;
@@ -236,35 +242,7 @@ impl PlannerApi {
             },
         };
         let scale = velocity_scale(req.velocity_scale, 0.3, "velocity_scale")?;
-        let hold = match &req.mechanism {
-            None => None,
-            Some(m) => {
-                if m.name.is_empty() {
-                    return Err(PlannerError::invalid("mechanism.name", "is required"));
-                }
-                if !(m.lower.is_finite() && m.upper.is_finite() && m.lower <= m.upper) {
-                    return Err(PlannerError::invalid("mechanism.upper", "limits must be finite with lower <= upper"));
-                }
-                if !(m.initial_value.is_finite() && m.initial_value >= m.lower && m.initial_value <= m.upper) {
-                    return Err(PlannerError::invalid("mechanism.initial_value", "must be inside the limits"));
-                }
-                let joint = match &motion {
-                    AffordanceMotion::Revolute { axis_origin_in_base, axis_in_base, .. } => {
-                        HeldJoint::Revolute { axis_origin_in_base: *axis_origin_in_base, axis_in_base: *axis_in_base }
-                    }
-                    AffordanceMotion::Prismatic { axis_in_base, .. } => {
-                        HeldJoint::Prismatic { axis_in_base: *axis_in_base }
-                    }
-                };
-                Some(MechanismHold {
-                    name: m.name.clone(),
-                    joint,
-                    initial_value: m.initial_value,
-                    lower: m.lower,
-                    upper: m.upper,
-                })
-            }
-        };
+        let hold = req.mechanism.as_ref().map(|m| mechanism_hold(m, Some(&motion))).transpose()?;
         let this = self.clone();
         let (path, traj) = blocking(move || {
             let mut planner = lock(&this.shared.planner)?;
@@ -283,6 +261,132 @@ impl PlannerApi {
             tool_path: path.base_from_tool.iter().map(convert::pose).collect(),
         })
     }
+
+    /// One joint from where the arm is, straight, checked against the last scene; waits
+    /// for the move to end.
+    async fn jog(&self, req: pb::JogRequest) -> Result<pb::JogResponse> {
+        let n = self.shared.chain.joints.len();
+        let j = req.joint_index as usize;
+        if j >= n {
+            return Err(PlannerError::invalid("joint_index", format!("{j} but the arm has {n} joints")));
+        }
+        if !(req.delta.is_finite() && req.delta != 0.0) {
+            return Err(PlannerError::invalid("delta", format!("{} must be finite and non-zero", req.delta)));
+        }
+        let scale = velocity_scale(req.velocity_scale, 0.5, "velocity_scale")?;
+        let hold = req.mechanism.as_ref().map(|m| mechanism_hold(m, None)).transpose()?;
+        let status = self.shared.executor.status().borrow().clone();
+        if matches!(
+            status.state,
+            ExecState::Executing
+                | ExecState::Pausing
+                | ExecState::Paused
+                | ExecState::StoppingHeartbeat
+                | ExecState::StoppedHeartbeat
+                | ExecState::Canceling
+        ) {
+            return Err(PlannerError::FailedPrecondition(format!(
+                "a plan is executing (state {:?}): cancel it first",
+                status.state
+            )));
+        }
+        let start = status.positions.clone();
+        let mut goal = start.clone();
+        goal[j] += req.delta;
+        let holding = hold.is_some();
+        let this = self.clone();
+        let traj = blocking(move || {
+            let planner = lock(&this.shared.planner)?;
+            planner.chain.check_config("delta", &goal)?;
+            // The held part moves with the gripper: its segment is no obstacle then.
+            let mut checker = planner.checker.clone();
+            if holding {
+                checker.world.segment = None;
+            }
+            if !checker.motion_valid(&start, &goal) {
+                return Err(PlannerError::NoPlan(format!("joint {j} by {:+.3} would collide", goal[j] - start[j])));
+            }
+            Trajectory::from_waypoints(&[start, goal], &Limits::for_chain(&planner.chain, scale))
+        })
+        .await?;
+        let duration_s = traj.duration_s();
+        let mut rx = self.shared.executor.status();
+        let id = self.shared.executor.execute(traj, hold).await?;
+        loop {
+            {
+                let s = rx.borrow_and_update();
+                if s.execution_id == id && s.state.is_final() {
+                    return Ok(pb::JogResponse {
+                        state: convert::state(s.state) as i32,
+                        positions: s.positions.clone(),
+                        duration_s,
+                        mechanism_value: s.mechanism_value.unwrap_or(0.0),
+                        has_mechanism_value: s.mechanism_value.is_some(),
+                        message: s.message.clone(),
+                    });
+                }
+            }
+            if rx.changed().await.is_err() {
+                return Err(PlannerError::FailedPrecondition("the executor stopped".into()));
+            }
+        }
+    }
+}
+
+/// The mechanism a grasp holds: its own joint when given, else the commanded motion's.
+fn mechanism_hold(m: &pb::HeldMechanism, motion: Option<&AffordanceMotion>) -> Result<MechanismHold> {
+    if m.name.is_empty() {
+        return Err(PlannerError::invalid("mechanism.name", "is required"));
+    }
+    if !(m.lower.is_finite() && m.upper.is_finite() && m.lower <= m.upper) {
+        return Err(PlannerError::invalid("mechanism.upper", "limits must be finite with lower <= upper"));
+    }
+    if !(m.initial_value.is_finite() && m.initial_value >= m.lower && m.initial_value <= m.upper) {
+        return Err(PlannerError::invalid("mechanism.initial_value", "must be inside the limits"));
+    }
+    let joint = match (&m.joint_axis_direction, motion) {
+        // The mechanism's own joint: it moves by the part of the motion along it.
+        (Some(_), _) => {
+            let axis_in_base = convert::unit(m.joint_axis_direction.as_ref(), "mechanism.joint_axis_direction")?;
+            if m.joint_revolute {
+                let origin = convert::vector(m.joint_axis_origin.as_ref(), "mechanism.joint_axis_origin")?;
+                HeldJoint::Revolute { axis_origin_in_base: Point3::from(origin), axis_in_base }
+            } else {
+                HeldJoint::Prismatic { axis_in_base }
+            }
+        }
+        (None, Some(AffordanceMotion::Revolute { axis_origin_in_base, axis_in_base, .. })) => {
+            HeldJoint::Revolute { axis_origin_in_base: *axis_origin_in_base, axis_in_base: *axis_in_base }
+        }
+        (None, Some(AffordanceMotion::Prismatic { axis_in_base, .. })) => {
+            HeldJoint::Prismatic { axis_in_base: *axis_in_base }
+        }
+        (None, None) => {
+            return Err(PlannerError::invalid(
+                "mechanism.joint_axis_direction",
+                "is required without a commanded motion",
+            ));
+        }
+    };
+    Ok(MechanismHold { name: m.name.clone(), joint, initial_value: m.initial_value, lower: m.lower, upper: m.upper })
+}
+
+/// Random restarts of the collision-aware IK of a planned goal (about 0.2 s for a miss in
+/// release builds).
+const PLAN_IK_ATTEMPTS: usize = 1500;
+
+/// Random restarts of the reach check per pose (about 20 ms for a miss in release builds).
+const REACH_IK_ATTEMPTS: usize = 150;
+
+/// Whether the arm can take the pre-grasp and the grasp (kinematics only; reachable poses
+/// solve in well under a millisecond, so the bound mostly limits the misses).
+fn reachable(planner: &mut Planner, grasp: &Grasp, start: &[f64]) -> bool {
+    // Bounded by attempts, not time: the same answer on a loaded machine.
+    let options = IkOptions { budget: None, max_attempts: REACH_IK_ATTEMPTS, ..IkOptions::default() };
+    let Ok(pre) = planner.ik.solve_accepting(&grasp.base_from_pregrasp, Some(start), &options, |_| true) else {
+        return false;
+    };
+    planner.ik.solve_accepting(&grasp.base_from_tool, Some(&pre.q), &options, |_| true).is_ok()
 }
 
 /// Pre-grasp by RRT, then the straight approach along the tool's x axis by IK.
@@ -376,7 +480,20 @@ impl PlannerService for PlannerApi {
             max_grasps: if req.max_grasps == 0 { 20 } else { req.max_grasps.min(200) as usize },
             ..GraspOptions::default()
         };
-        let grasps = blocking(move || plan_grasps(&segment, &normal, support.as_ref(), &options)).await?;
+        let start = self.current_positions();
+        let this = self.clone();
+        let check = req.check_reach;
+        let (grasps, reach) = blocking(move || {
+            let grasps = plan_grasps(&segment, &normal, support.as_ref(), &options)?;
+            let reach = if check {
+                let mut planner = lock(&this.shared.planner)?;
+                grasps.iter().map(|g| reachable(&mut planner, g, &start)).collect()
+            } else {
+                vec![false; grasps.len()]
+            };
+            Ok((grasps, reach))
+        })
+        .await?;
         let out = grasps
             .iter()
             .enumerate()
@@ -388,6 +505,7 @@ impl PlannerService for PlannerApi {
                 quality: g.quality,
                 reason: g.reason.clone(),
                 family: g.family.to_string(),
+                reachable: reach[i],
             })
             .collect();
         *lock(&self.shared.grasps)? = grasps;
@@ -403,6 +521,10 @@ impl PlannerService for PlannerApi {
         req: Request<pb::PreviewRequest>,
     ) -> std::result::Result<Response<pb::PreviewResponse>, Status> {
         Ok(Response::new(PlannerApi::preview(self, req.into_inner()).await?))
+    }
+
+    async fn jog(&self, req: Request<pb::JogRequest>) -> std::result::Result<Response<pb::JogResponse>, Status> {
+        Ok(Response::new(PlannerApi::jog(self, req.into_inner()).await?))
     }
 
     type ExecuteStream = Stream<pb::ExecuteResponse>;

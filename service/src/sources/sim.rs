@@ -21,6 +21,10 @@ pub struct SimConfig {
     pub seed: u64,
     /// Random but valid layout from the seed instead of the default one.
     pub random_layout: bool,
+    /// The busy box laid out for the right arm's tasks
+    /// ([`surrogate_sim::BusyBoxParams::right_arm_reach`]), seen from
+    /// [`surrogate_sim::HeadPose::RIGHT_ARM_REACH`]; the planner must use that stance.
+    pub tasks_layout: bool,
     /// Frames per second, wall clock and simulated.
     pub rate_hz: f64,
     /// Depth and colour error model.
@@ -31,7 +35,37 @@ pub struct SimConfig {
 
 impl Default for SimConfig {
     fn default() -> Self {
-        Self { seed: 0, random_layout: false, rate_hz: 15.0, noise: NoiseModel::kinect(), script: Script::default() }
+        Self {
+            seed: 0,
+            random_layout: false,
+            tasks_layout: false,
+            rate_hz: 15.0,
+            noise: NoiseModel::kinect(),
+            script: Script::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// The scene and the camera this configuration asks for.
+    pub fn scene_and_camera(&self) -> Result<(Scene, VirtualKinect), SimError> {
+        if self.random_layout && self.tasks_layout {
+            return Err(SimError::InvalidParameter {
+                field: "layout".into(),
+                reason: "a random layout and the tasks layout exclude each other".into(),
+            });
+        }
+        if self.tasks_layout {
+            let scene = Scene::busy_box(&surrogate_sim::BusyBoxParams::right_arm_reach())?;
+            let camera = VirtualKinect::pr2_head(
+                surrogate_sim::HeadPose::RIGHT_ARM_REACH,
+                VirtualKinect::default_pr2().intrinsics,
+                self.noise.clone(),
+            )?;
+            return Ok((scene, camera));
+        }
+        let scene = if self.random_layout { Scene::random_busy_box(self.seed) } else { Scene::default_busy_box() };
+        Ok((scene, VirtualKinect { noise: self.noise.clone(), ..VirtualKinect::default_pr2() }))
     }
 }
 
@@ -75,9 +109,8 @@ impl SimHandle {
                 reason: format!("{} must be in (0, 1000]", config.rate_hz),
             });
         }
-        let scene = if config.random_layout { Scene::random_busy_box(config.seed) } else { Scene::default_busy_box() };
+        let (scene, camera) = config.scene_and_camera()?;
         config.script.validate(&scene)?;
-        let camera = VirtualKinect { noise: config.noise.clone(), ..VirtualKinect::default_pr2() };
         let animations = config
             .script
             .entries

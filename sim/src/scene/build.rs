@@ -4,7 +4,7 @@ use std::f64::consts::{FRAC_PI_2, TAU};
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use super::params::{BusyBoxParams, JointParams, Placement, Rgb};
+use super::params::{BusyBoxParams, JointParams, PR2_BASE_HALF_SIDE_M, Placement, Rgb};
 use super::{Joint, JointKind, LabelInfo, Mechanism, MechanismKind, Part, Scene};
 use crate::error::{SimError, finite, positive};
 use crate::geometry::Shape;
@@ -172,6 +172,12 @@ pub(super) fn busy_box(p: &BusyBoxParams) -> Result<Scene, SimError> {
         let x = sx * (t.depth_x_m / 2.0 - t.leg_width_m / 2.0 - 0.03);
         let y = sy * (t.width_y_m / 2.0 - t.leg_width_m / 2.0 - 0.03);
         let pose = base_from_table * at(x, y, -t.thickness_m - leg_h / 2.0);
+        // The legs stand on the floor: none may stand on the PR2's base (the top may overhang it).
+        let half = t.leg_width_m / 2.0 * (t.yaw_rad.cos().abs() + t.yaw_rad.sin().abs());
+        let c = pose.translation.vector;
+        if c.x.abs() - half < PR2_BASE_HALF_SIDE_M && c.y.abs() - half < PR2_BASE_HALF_SIDE_M {
+            return Err(SimError::invalid("table", "a table leg stands on the robot's base"));
+        }
         add_static(&mut labels, "table_leg", cuboid([t.leg_width_m, t.leg_width_m, leg_h]), pose, t.leg_color);
     }
     if pl.offset_xy_m[0].abs() + pl.depth_x_m / 2.0 > t.depth_x_m / 2.0 + 1e-9

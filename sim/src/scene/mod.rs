@@ -7,8 +7,8 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 pub use params::{
-    BoxFlapParams, BusyBoxParams, DrawerParams, FaucetParams, JointParams, LeverParams, Placement, PlatformParams, Rgb,
-    SodaBoxParams, SteeringWheelParams, TableParams, ValveParams,
+    BoxFlapParams, BusyBoxParams, DrawerParams, FaucetParams, JointParams, LeverParams, PR2_BASE_HALF_SIDE_M,
+    PR2_BASE_HEIGHT_M, Placement, PlatformParams, Rgb, SodaBoxParams, SteeringWheelParams, TableParams, ValveParams,
 };
 
 use crate::error::SimError;
@@ -132,6 +132,23 @@ impl Mechanism {
             }
         }
         (lo, hi)
+    }
+
+    /// Distance from a point in `base_link` to the nearest moving part now (to its
+    /// axis-aligned bounds; 0 inside). What a simulated grasp at that point would hold.
+    pub fn moving_parts_distance_m(&self, point_in_base: &Point3<f64>) -> f64 {
+        let base_from_moving = self.base_from_moving();
+        self.parts
+            .iter()
+            .filter(|p| p.moving)
+            .filter_map(|part| {
+                let placed =
+                    Placed::new(part.shape, &(base_from_moving * part.owner_from_part), part.label, part.color);
+                let (lo, hi) = placed.aabb()?;
+                let outside = (lo - point_in_base).sup(&(point_in_base - hi)).sup(&Vector3::zeros());
+                Some(outside.norm())
+            })
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Bounds swept over the whole joint range (sampled), in `base_link`.

@@ -343,7 +343,70 @@ fn value_in(rng: &mut Pcg64Mcg, j: &mut JointParams) {
     j.value = rng.random_range(j.lower..=j.upper);
 }
 
+/// The PR2's base footprint: a square of this half side about the `base_link` origin, metres.
+pub const PR2_BASE_HALF_SIDE_M: f64 = 0.334;
+/// Height of the PR2's base above the floor, metres: a table top may overhang the base above
+/// this, its legs may not stand on the footprint.
+pub const PR2_BASE_HEIGHT_M: f64 = 0.3;
+
 impl BusyBoxParams {
+    /// The same busy box with the robot stepped by (`dx_m`, `dy_m`) in its own base frame,
+    /// without turning. Everything here is given in `base_link`, so this moves the table (and
+    /// with it the platform, every mechanism and the back wall) by (-`dx_m`, -`dy_m`); the
+    /// floor and the joint values stay. Positive `dx_m` walks towards the table, positive `dy_m`
+    /// steps to the robot's left. Works for any table yaw (the table moves rigidly).
+    pub fn with_robot_moved_by(mut self, dx_m: f64, dy_m: f64) -> Self {
+        self.table.near_edge_x_m -= dx_m;
+        self.table.center_y_m -= dy_m;
+        self.wall_x_m -= dx_m;
+        self
+    }
+
+    /// Where [`BusyBoxParams::right_arm_reach`] puts the robot relative to the default layout:
+    /// (dx, dy) for [`BusyBoxParams::with_robot_moved_by`], metres.
+    pub const RIGHT_ARM_REACH_ROBOT_MOVE_M: [f64; 2] = [0.25, 0.2];
+
+    /// The default busy box with the PR2 standing where its right arm reaches the box flap,
+    /// lever, soda box, valve wheel and drawer over the motions the tasks ask for, seen by the
+    /// Kinect at [`crate::HeadPose::RIGHT_ARM_REACH`] (the planner's torso must be
+    /// [`crate::HeadPose::RIGHT_ARM_REACH`]'s `torso_lift_m`).
+    ///
+    /// The robot stands [`BusyBoxParams::RIGHT_ARM_REACH_ROBOT_MOVE_M`] from the default stance
+    /// (closer to the table and to the left, so the right shoulder sits between the box's
+    /// columns). One layout change: the valve wheel, which hangs on the back panel out of any
+    /// reach, sits on a longer stem, closer to the robot (see the body).
+    pub fn right_arm_reach() -> Self {
+        let [dx, dy] = Self::RIGHT_ARM_REACH_ROBOT_MOVE_M;
+        let mut p = BusyBoxParams::default().with_robot_moved_by(dx, dy);
+        // The soda box is 0.12 m deep: too wide for the PR2 gripper (0.09 m). A slimmer box
+        // (0.075 m) is grasped from above across its depth.
+        p.soda_box.size_m[0] = 0.075;
+        // The valve on the back panel is ~1.1 m ahead of the shoulder (the arm reaches ~0.95 m
+        // at full stretch). It stands off the panel on a long stem instead, hanging over the
+        // soda box: high enough to clear the box lifted to its (now lower) limit.
+        p.soda_box.joint.upper = 0.12;
+        p.valve.stem_length_m = 0.29;
+        p.valve.height_m = 0.38;
+        p.platform.back_panel_height_m = 0.6;
+        // Rearranged so every task's part lies within the right arm's reach. Front row: the
+        // lever (left, unchanged), the soda box straight ahead of the right shoulder (centre,
+        // grasped from above across its depth) and the box with the flap (right). Mid row: the
+        // faucet under the over-hanging valve (left), the drawer (centre) and the steering
+        // wheel (right, no task). The drawer sits behind the soda box: a tall cabinet lifts its
+        // handle well above the box, so the hand comes in over it, and its stroke stops short
+        // of the box.
+        p.soda_box.placement = at(FRONT_ROW_X_M, COLUMNS_Y_M[1]);
+        p.box_flap.placement = at(FRONT_ROW_X_M, COLUMNS_Y_M[2]);
+        p.faucet.placement = at(MID_ROW_X_M, COLUMNS_Y_M[0]);
+        p.drawer.placement = at(0.11, COLUMNS_Y_M[1]);
+        p.drawer.cabinet_size_m[2] = 0.4;
+        p.drawer.joint = joint(0.0, 0.0, 0.09);
+        p.steering_wheel.placement = at(MID_ROW_X_M, COLUMNS_Y_M[2]);
+        // The flap starts nearly closed, so its free edge stays low and near while it opens.
+        p.box_flap.joint = joint(0.1, 0.0, 1.6);
+        p
+    }
+
     /// A random but valid layout: table pose and height, which mechanism stands in which column
     /// of its row, positions, yaws, sizes, colours and joint values, all within realistic
     /// ranges. Draws are repeated (deterministically) until [`crate::Scene::busy_box`] accepts

@@ -1,0 +1,230 @@
+//! The busy-box tasks end to end over gRPC on the CPU backend: the service (the simulated
+//! busy box laid out for the PR2's right arm) and the planner service, each on 127.0.0.1:0,
+//! wired to each other as in the README's main command, driven by the scripted supervisor of
+//! `surrogate-cli tasks`. Success is the simulator's true joint value reaching the goal.
+//!
+//! One test function per story, each with its own pair of servers, one after another (a
+//! lock): on a 2-core machine two stacks at once would squeeze the 250 ms heartbeat watchdog.
+
+#![allow(clippy::unwrap_used, reason = "tests: a failed expectation should panic")]
+
+use std::time::Duration;
+
+use surrogate_cli::tasks::{Mode, Supervisor, TASKS, Task, TaskReport};
+use surrogate_compute::BackendChoice;
+use surrogate_planner::grpc::server::{self as planner_server, ServerConfig as PlannerServerConfig};
+use surrogate_planner::grpc::simulator::SimulatorSink;
+use surrogate_planner::planner::PR2_RIGHT_TUCKED;
+use surrogate_planner::robot::RobotModel;
+use surrogate_planner::{Planner, PlannerConfig};
+use surrogate_proto::v1::command_request::Action;
+use surrogate_proto::v1::{self as pb, TaskPhase};
+use surrogate_service::server::ServerConfig;
+use surrogate_service::sources::SourceConfig;
+use surrogate_service::sources::sim::SimConfig;
+use surrogate_tests::TestServer;
+use tokio::net::TcpListener;
+
+/// One stack at a time.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+/// The session service and the planner it moves through.
+struct Stack {
+    service: Option<TestServer>,
+    planner_url: String,
+    planner_stop: Option<tokio::sync::oneshot::Sender<()>>,
+}
+
+fn service_config(planner_url: &str, journal: Option<std::path::PathBuf>) -> ServerConfig {
+    ServerConfig {
+        source: SourceConfig::Sim(SimConfig { seed: 5, tasks_layout: true, rate_hz: 10.0, ..SimConfig::default() }),
+        planner: Some(planner_url.to_string()),
+        session_journal: journal,
+        ..ServerConfig::default()
+    }
+}
+
+/// Starts the planner (our PR2 in the tasks stance, its mechanisms coupled to the service's
+/// simulator) and the service on ephemeral loopback ports.
+async fn stack(journal: Option<std::path::PathBuf>) -> Stack {
+    let planner_listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let planner_url = format!("http://{}", planner_listener.local_addr().unwrap());
+    let service = TestServer::with_config(BackendChoice::Cpu, service_config(&planner_url, journal)).await.unwrap();
+    let mut config = PlannerConfig::pr2_right_arm_with_head(0.3, 0.0, 0.9);
+    config.home = PR2_RIGHT_TUCKED.to_vec();
+    let planner = Planner::new(RobotModel::pr2(), config).unwrap();
+    let sink = SimulatorSink::connect_lazy(&format!("http://{}", service.addr)).unwrap();
+    let api = planner_server::simulated_api(planner, Some(sink));
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(async move {
+        let cfg = PlannerServerConfig::default();
+        planner_server::serve_with_listener(planner_listener, api, &cfg, async {
+            let _ = rx.await;
+        })
+        .await
+    });
+    Stack { service: Some(service), planner_url, planner_stop: Some(tx) }
+}
+
+impl Stack {
+    fn service(&self) -> &TestServer {
+        self.service.as_ref().unwrap()
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        if let Some(tx) = self.planner_stop.take() {
+            let _ = tx.send(());
+        }
+    }
+}
+
+async fn supervisor(stack: &Stack, id: &str) -> Supervisor {
+    let mut sup = Supervisor::connect(stack.service().channel.clone(), id).await.unwrap();
+    // The first frames take a moment to render.
+    sup.wait_until(Duration::from_secs(30), |_| true).await.unwrap();
+    sup
+}
+
+fn assert_success(r: &TaskReport, max_commands: Option<u32>) {
+    assert!(r.success, "{} at the {} level failed: {}\n{}", r.task, r.mode, r.reason, r.json());
+    if let Some(max) = max_commands {
+        assert!(r.commands <= max, "{} at the {} level took {} commands (at most {max})", r.task, r.mode, r.commands);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "flaky (issue 6 open): about 1 run in 11 fails to find a reachable grasp; run with --ignored"]
+async fn every_task_succeeds_at_the_approve_and_manual_levels() {
+    let _serial = SERIAL.lock().await;
+    let stack = stack(None).await;
+    let mut sup = supervisor(&stack, "scripted").await;
+    sup.take_control().await.unwrap();
+    let mut reports = Vec::new();
+    for mode in [Mode::Approve, Mode::Manual] {
+        for task in &TASKS {
+            let start = sup.joint_value(task.mechanism).await.unwrap();
+            let r = sup.run(task, mode).await.unwrap();
+            println!("{}", r.json());
+            reports.push(r);
+            sup.reset(task.mechanism, start).await.unwrap();
+        }
+    }
+    // The baseline: the lever by joint-by-joint teleoperation.
+    let start = sup.joint_value("lever").await.unwrap();
+    let teleop = sup.run(&lever(), Mode::Teleop).await.unwrap();
+    println!("{}", teleop.json());
+    sup.reset("lever", start).await.unwrap();
+    reports.push(teleop);
+    surrogate_cli::tasks::print_table(&reports);
+    for r in &reports {
+        // The issue's bound: at most 6 supervisor commands from selection to execution.
+        assert_success(r, (r.mode == "approve").then_some(6));
+    }
+    // Manual takes more of the supervisor than approving what the robot prepared.
+    let commands = |mode: &str| reports.iter().filter(|r| r.mode == mode).map(|r| r.commands).sum::<u32>();
+    assert!(commands("manual") > commands("approve"));
+    let lever_approve = reports.iter().find(|r| r.task == "lever" && r.mode == "approve").unwrap();
+    assert!(commands("teleop") > 5 * lever_approve.commands, "teleoperation takes many more commands");
+}
+
+fn lever() -> Task {
+    *TASKS.iter().find(|t| t.key == "lever").unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_lost_heartbeat_stops_the_arm_and_only_the_controller_resumes_it() {
+    let _serial = SERIAL.lock().await;
+    let stack = stack(None).await;
+    let mut sup = supervisor(&stack, "alice").await;
+    let mut other = supervisor(&stack, "bob").await;
+    sup.take_control().await.unwrap();
+    let pending = sup.begin(&lever(), Mode::Approve).await.unwrap();
+    assert!(pending.executing, "{}", pending.report.reason);
+    sup.wait_until(Duration::from_secs(20), |s| s.progress.as_ref().is_some_and(|p| p.time_s > 0.3)).await.unwrap();
+
+    // Bob watches; his heartbeat does not count and he may not command the arm.
+    let mut bob_session = pb::session_service_client::SessionServiceClient::new(stack.service().channel.clone());
+    let hb = bob_session.heartbeat(pb::SessionHeartbeatRequest { client_id: "bob".into() }).await.unwrap_err();
+    assert_eq!(hb.code(), tonic::Code::PermissionDenied, "{}", hb.message());
+    let err = other.send(Action::Pause(pb::Empty {})).await.unwrap_err();
+    let status = err.downcast_ref::<tonic::Status>().or_else(|| err.root_cause().downcast_ref::<tonic::Status>());
+    assert_eq!(status.map(tonic::Status::code), Some(tonic::Code::PermissionDenied), "{err:#}");
+
+    // Alice's connection "drops": the robot stops by itself and the task pauses.
+    sup.stop_heartbeat();
+    let paused = sup.wait_until(Duration::from_secs(5), |s| s.phase() == TaskPhase::Paused).await.unwrap();
+    let event = paused.events.last().unwrap().text.clone();
+    assert!(event.contains("heartbeat"), "{event}");
+    let t_stop = paused.progress.as_ref().unwrap().time_s;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let still = sup.world().unwrap();
+    assert_eq!(still.phase(), TaskPhase::Paused, "heartbeats returning alone must not restart motion");
+    let t_later = still.progress.as_ref().unwrap().time_s;
+    assert!(t_later - t_stop < 0.5, "the arm kept going: {t_stop} -> {t_later}");
+
+    // Back online, she resumes; the task completes.
+    sup.start_heartbeat();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(sup.world().unwrap().phase(), TaskPhase::Paused);
+    sup.send(Action::Resume(pb::Empty {})).await.unwrap();
+    let r = sup.finish(pending).await.unwrap();
+    println!("{}", r.json());
+    assert_success(&r, None);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_restarted_service_resumes_the_task_from_its_journal_after_confirmation() {
+    let dir = tempfile::tempdir().unwrap();
+    let journal = dir.path().join("session.jsonl");
+    let _serial = SERIAL.lock().await;
+    let mut stack = stack(Some(journal.clone())).await;
+    let task = *TASKS.iter().find(|t| t.key == "drawer").unwrap();
+    let (start, version_before) = {
+        let mut sup = supervisor(&stack, "alice").await;
+        sup.take_control().await.unwrap();
+        let start = sup.joint_value(task.mechanism).await.unwrap();
+        let pending = sup.begin(&task, Mode::Approve).await.unwrap();
+        assert!(pending.executing, "{}", pending.report.reason);
+        let s = sup
+            .wait_until(Duration::from_secs(20), |s| s.progress.as_ref().is_some_and(|p| p.time_s > 0.5))
+            .await
+            .unwrap();
+        sup.stop_heartbeat();
+        (start, s.version)
+    };
+    // The service goes down mid-motion (the planner stops the arm: no more heartbeats)
+    // and comes back on the same port with the same journal.
+    let old = stack.service.take().unwrap();
+    let addr = old.addr;
+    old.stop().await.unwrap();
+    let engine = surrogate_tests::engine(BackendChoice::Cpu).await.unwrap().unwrap();
+    // The port is free again once the old server has stopped.
+    let listener = TcpListener::bind(addr).await.unwrap();
+    let config = service_config(&stack.planner_url, Some(journal.clone()));
+    stack.service = Some(TestServer::start_on(listener, engine, config).await.unwrap());
+
+    let mut sup = supervisor(&stack, "alice").await;
+    let s = sup.world().unwrap();
+    assert_eq!(s.phase(), TaskPhase::Interrupted, "{:?}", s.events.last());
+    assert!(s.version > version_before, "the journal's versions go on");
+    assert_eq!(s.controller, "alice", "control survives the restart");
+    // Nothing moves until she confirms; then the robot plans again from where the arm is.
+    sup.start_heartbeat();
+    let s = sup.send(Action::ConfirmResume(pb::Empty {})).await.unwrap();
+    assert_eq!(s.phase(), TaskPhase::Previewed, "{:?}", s.events.iter().rev().take(6).collect::<Vec<_>>());
+    assert!(
+        s.events.iter().any(|e| e.text.contains("selection made again")),
+        "the selection is made again on a fresh frame"
+    );
+    sup.send(Action::Execute(pb::Empty {})).await.unwrap();
+    let end = sup
+        .wait_until(Duration::from_secs(60), |s| matches!(s.phase(), TaskPhase::Succeeded | TaskPhase::Failed))
+        .await
+        .unwrap();
+    assert_eq!(end.phase(), TaskPhase::Succeeded, "{:?}", end.events.last());
+    // The restarted simulator starts from its layout; the pull still has to reach the goal.
+    let value = sup.joint_value(task.mechanism).await.unwrap();
+    assert!(value - start >= 0.9 * task.goal, "drawer at {value} from {start}");
+}

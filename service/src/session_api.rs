@@ -164,12 +164,7 @@ impl SessionApi {
     async fn select(&self, op: RectOp, rect: PixelRect) -> Result<(), ServiceError> {
         let state = self.session.snapshot();
         let (selection_id, frame_id) = (state.selection_id.unwrap_or(0), state.frame_id.unwrap_or(0));
-        let op = match op {
-            RectOp::Add => pb::SelectOp::Add,
-            RectOp::Intersect => pb::SelectOp::Intersect,
-            RectOp::Remove => pb::SelectOp::Remove,
-            RectOp::Clear => pb::SelectOp::Clear,
-        };
+        let op = select_op(op);
         if op == pb::SelectOp::Clear && selection_id == 0 {
             return Ok(());
         }
@@ -220,12 +215,7 @@ impl SessionApi {
         }
         let (mut selection_id, mut frame_id) = (0, 0);
         for (op, r) in &state.selection_ops {
-            let op = match op {
-                RectOp::Add => pb::SelectOp::Add,
-                RectOp::Intersect => pb::SelectOp::Intersect,
-                RectOp::Remove => pb::SelectOp::Remove,
-                RectOp::Clear => pb::SelectOp::Clear,
-            };
+            let op = select_op(*op);
             let rect = pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max };
             let req = SelectRequest { selection_id, frame_id, op: op as i32, rect: Some(rect), view: None };
             let resp = affordance::select(&self.perception, req).await.map_err(status_to_error)?;
@@ -267,7 +257,16 @@ impl SessionApi {
     }
 }
 
-fn v3(v: Option<&pb::Vector3>) -> NVector3<f64> {
+fn select_op(op: RectOp) -> pb::SelectOp {
+    match op {
+        RectOp::Add => pb::SelectOp::Add,
+        RectOp::Intersect => pb::SelectOp::Intersect,
+        RectOp::Remove => pb::SelectOp::Remove,
+        RectOp::Clear => pb::SelectOp::Clear,
+    }
+}
+
+pub(crate) fn v3(v: Option<&pb::Vector3>) -> NVector3<f64> {
     v.map_or_else(NVector3::zeros, |v| NVector3::new(v.x, v.y, v.z))
 }
 
@@ -450,12 +449,7 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
             .selection_ops
             .iter()
             .map(|(op, r)| pb::SelectionStep {
-                op: match op {
-                    RectOp::Add => pb::SelectOp::Add,
-                    RectOp::Intersect => pb::SelectOp::Intersect,
-                    RectOp::Remove => pb::SelectOp::Remove,
-                    RectOp::Clear => pb::SelectOp::Clear,
-                } as i32,
+                op: select_op(*op) as i32,
                 rect: Some(pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max }),
             })
             .collect(),

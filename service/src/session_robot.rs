@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use nalgebra::{Isometry3, Matrix3, Point3 as NPoint3, Vector3 as NVector3};
-use surrogate_proto::convert::encode_points;
+use surrogate_proto::convert::{decode_transform, encode_points};
 use surrogate_proto::v1::planner_service_client::PlannerServiceClient;
 use surrogate_proto::v1::{self as pb, ExecutionState, TrackSegmentRequest};
 use surrogate_session::{
@@ -21,6 +21,7 @@ use tonic::transport::{Channel, Endpoint};
 use crate::affordance;
 use crate::error::ServiceError;
 use crate::frames::Payload;
+use crate::frames::wire;
 use crate::session_api::{SessionApi, status_to_error};
 use surrogate_compute::Kernels as _;
 
@@ -179,21 +180,13 @@ impl RobotLink {
     }
 }
 
-fn v3(v: Option<&pb::Vector3>) -> NVector3<f64> {
-    v.map_or_else(NVector3::zeros, |v| NVector3::new(v.x, v.y, v.z))
-}
-
 fn pbv(v: NVector3<f64>) -> pb::Vector3 {
-    pb::Vector3 { x: v.x, y: v.y, z: v.z }
+    wire::vector3(v.into())
 }
 
+/// A pose from the planner (well formed by construction; absent or invalid: identity).
 fn isometry(t: Option<&pb::Transform>) -> Isometry3<f64> {
-    let Some(t) = t else { return Isometry3::identity() };
-    let tr = v3(t.translation.as_ref());
-    let q = t.rotation.as_ref().map_or(nalgebra::UnitQuaternion::identity(), |q| {
-        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z))
-    });
-    Isometry3::from_parts(tr.into(), q)
+    t.and_then(|t| decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
 }
 
 fn planned(plan_id: u64, t: Option<&pb::PlannedTrajectory>) -> Planned {
@@ -214,12 +207,7 @@ fn plane_normal(points: &[NPoint3<f64>], eye: &NPoint3<f64>) -> Option<NVector3<
     if points.len() < 3 {
         return None;
     }
-    let c = points.iter().fold(NVector3::zeros(), |a, p| a + p.coords) / points.len() as f64;
-    let cov = points.iter().fold(Matrix3::zeros(), |a, p| {
-        let d = p.coords - c;
-        a + d * d.transpose()
-    });
-    let eig = cov.symmetric_eigen();
+    let (c, eig) = spread(points);
     let i = eig.eigenvalues.imin();
     let n = eig.eigenvectors.column(i).into_owned();
     let n = if n.dot(&(eye.coords - c)) < 0.0 { -n } else { n };
@@ -248,14 +236,19 @@ fn held_now(m: &surrogate_sim::Mechanism) -> pb::HeldMechanism {
     }
 }
 
-/// A point set much longer than it is wide (a bar, not a knob).
-fn elongated(points: &[NPoint3<f64>]) -> bool {
-    let c = points.iter().fold(NVector3::zeros(), |a, p| a + p.coords) / points.len() as f64;
+/// The centroid of a point set and the eigen decomposition of its scatter matrix.
+fn spread(points: &[NPoint3<f64>]) -> (NVector3<f64>, nalgebra::SymmetricEigen<f64, nalgebra::U3>) {
+    let c = points.iter().fold(NVector3::zeros(), |a, p| a + p.coords) / points.len().max(1) as f64;
     let cov = points.iter().fold(Matrix3::zeros(), |a, p| {
         let d = p.coords - c;
         a + d * d.transpose()
     });
-    let mut e: Vec<f64> = cov.symmetric_eigen().eigenvalues.iter().copied().collect();
+    (c, cov.symmetric_eigen())
+}
+
+/// A point set much longer than it is wide (a bar, not a knob).
+fn elongated(points: &[NPoint3<f64>]) -> bool {
+    let mut e: Vec<f64> = spread(points).1.eigenvalues.iter().copied().collect();
     e.sort_by(|a, b| b.total_cmp(a));
     e[1] > 0.0 && (e[0] / e[1]).sqrt() >= HANDLE_ASPECT
 }

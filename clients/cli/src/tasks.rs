@@ -12,7 +12,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
 use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::frame_service_client::FrameServiceClient;
 use surrogate_proto::v1::session_service_client::SessionServiceClient;
@@ -151,6 +151,15 @@ pub struct TaskReport {
 }
 
 impl TaskReport {
+    /// Records the part's true end value; whether it travelled the success share of the
+    /// asked change, and how far it moved.
+    fn judge(&mut self, task: &Task, end_value: f64) -> (bool, String) {
+        self.end_value = end_value;
+        let travelled = (end_value - self.start_value) * task.goal.signum();
+        let asked = (self.goal_value - self.start_value).abs();
+        (travelled >= SUCCESS_SHARE * asked, format!("the part moved {travelled:.3} of {asked:.3}"))
+    }
+
     pub fn json(&self) -> String {
         let opt = |v: Option<f64>| v.map_or("null".to_string(), |v| format!("{v:.4}"));
         format!(
@@ -215,13 +224,9 @@ fn pbv(v: &Vector3<f64>) -> pb::Vector3 {
     pb::Vector3 { x: v.x, y: v.y, z: v.z }
 }
 
+/// A pose from the service (absent or invalid: identity).
 fn isometry(t: Option<&pb::Transform>) -> Isometry3<f64> {
-    let Some(t) = t else { return Isometry3::identity() };
-    let q = t
-        .rotation
-        .as_ref()
-        .map_or(UnitQuaternion::identity(), |q| UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)));
-    Isometry3::from_parts(Translation3::from(v3(t.translation.as_ref())), q)
+    t.and_then(|t| surrogate_proto::convert::decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
 }
 
 fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
@@ -493,11 +498,9 @@ impl Supervisor {
                     report.wall_s = started.elapsed().as_secs_f64();
                     report.motion_s = jogging_s;
                     let (after, _) = self.truth(task.mechanism).await?;
-                    report.end_value = after.state.joint_value;
-                    let travelled = (report.end_value - report.start_value) * task.goal.signum();
-                    let asked = (report.goal_value - report.start_value).abs();
-                    report.success = travelled >= SUCCESS_SHARE * asked;
-                    report.reason = format!("the part moved {travelled:.3} of {asked:.3}");
+                    let (reached, moved) = report.judge(task, after.state.joint_value);
+                    report.success = reached;
+                    report.reason = moved;
                     report.world_version = self.world().map_or(0, |s| s.version);
                     return Ok(Pending { task: *task, report, started, executing: false, truth });
                 }
@@ -546,12 +549,10 @@ impl Supervisor {
             }
         }
         let (after, _) = self.truth(task.mechanism).await?;
-        report.end_value = after.state.joint_value;
-        let travelled = (report.end_value - report.start_value) * task.goal.signum();
-        let asked = (report.goal_value - report.start_value).abs();
-        report.success = end.phase() == TaskPhase::Succeeded && travelled >= SUCCESS_SHARE * asked;
-        if end.phase() == TaskPhase::Succeeded && !report.success {
-            report.reason = format!("the part moved {travelled:.3} of {asked:.3}");
+        let (reached, moved) = report.judge(task, after.state.joint_value);
+        report.success = end.phase() == TaskPhase::Succeeded && reached;
+        if end.phase() == TaskPhase::Succeeded && !reached {
+            report.reason = moved;
         }
         Ok(report)
     }

@@ -126,6 +126,9 @@ pub struct RobotModel {
     topo_joints: Vec<usize>,
     link_index: HashMap<String, usize>,
     joint_index: HashMap<String, usize>,
+    /// The URDF text it was read from (empty when built from a parsed URDF), for clients
+    /// that draw the robot.
+    pub urdf_xml: String,
 }
 
 fn pose_to_isometry(p: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -142,7 +145,7 @@ impl RobotModel {
     /// Parses a URDF document.
     pub fn from_urdf_str(xml: &str) -> Result<Self> {
         let robot = urdf_rs::read_from_string(xml).map_err(|e| PlannerError::Model(e.to_string()))?;
-        Self::from_urdf(&robot)
+        Ok(Self { urdf_xml: xml.to_string(), ..Self::from_urdf(&robot)? })
     }
 
     /// Reads and parses a URDF file.
@@ -272,7 +275,16 @@ impl RobotModel {
         if topo_joints.len() != joints.len() {
             return Err(PlannerError::Model("the joints do not form a tree".into()));
         }
-        Ok(RobotModel { name: robot.name.clone(), links, joints, root_link, topo_joints, link_index, joint_index })
+        Ok(RobotModel {
+            name: robot.name.clone(),
+            links,
+            joints,
+            root_link,
+            topo_joints,
+            link_index,
+            joint_index,
+            urdf_xml: String::new(),
+        })
     }
 
     pub fn link_index(&self, name: &str) -> Option<usize> {

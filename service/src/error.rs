@@ -42,6 +42,9 @@ pub enum ServiceError {
     /// The client may not do this (it does not hold control).
     #[error("{0}")]
     PermissionDenied(String),
+    /// A service this one depends on (the planner) cannot be reached now.
+    #[error("{0}")]
+    Unavailable(String),
 }
 
 impl ServiceError {
@@ -94,6 +97,7 @@ impl From<ServiceError> for Status {
             ServiceError::FailedPrecondition(_) => Code::FailedPrecondition,
             ServiceError::DeadlineExceeded(_) => Code::DeadlineExceeded,
             ServiceError::PermissionDenied(_) => Code::PermissionDenied,
+            ServiceError::Unavailable(_) => Code::Unavailable,
             _ => Code::Internal,
         };
         if code != Code::Internal && code != Code::Unavailable {

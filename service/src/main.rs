@@ -98,6 +98,20 @@ struct ServeArgs {
     /// http://127.0.0.1:50061 (`surrogate-planner`). Without it a task stops before grasps.
     #[arg(long, value_name = "URL")]
     planner: Option<String>,
+    /// The built browser GUI to serve at / (`bash clients/web/build.sh`). Default:
+    /// clients/web/dist in the working directory or in the source tree.
+    #[arg(long, value_name = "DIR")]
+    gui_dir: Option<std::path::PathBuf>,
+}
+
+/// The GUI folder: the one given, else clients/web/dist here or in the source tree.
+fn gui_dir(given: Option<&std::path::Path>) -> Option<std::path::PathBuf> {
+    if let Some(d) = given {
+        return Some(d.to_path_buf());
+    }
+    let here = std::path::PathBuf::from("clients/web/dist");
+    let source = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../clients/web/dist");
+    [here, source].into_iter().find(|d| d.join("index.html").is_file())
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -199,6 +213,7 @@ fn serve(args: ServeArgs, source: SourceConfig) -> anyhow::Result<()> {
         ring_capacity: args.ring_frames,
         session_journal: args.journal.clone(),
         planner: args.planner.clone(),
+        gui_dir: gui_dir(args.gui_dir.as_deref()),
         ..ServerConfig::default()
     };
     tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(server::run(config))

@@ -2,8 +2,8 @@
 //! the frame source that feeds them, raised message limits,
 //! standard health (`grpc.health.v1`) and reflection (v1 and v1alpha, so
 //! grpcurl works without the proto files), a server-side deadline, HTTP/2
-//! keepalive, and gRPC-web over HTTP/1.1 for browser clients (unary calls;
-//! no CORS layer yet: a cross-origin GUI needs its allowed origins decided).
+//! keepalive, and gRPC-web over HTTP/1.1 for browser clients beside the
+//! browser GUI's files at `/` on the same port (same origin, so no CORS).
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -12,9 +12,11 @@ use std::time::Duration;
 use anyhow::Context as _;
 use surrogate_compute::{BackendChoice, Engine};
 use surrogate_proto::v1::perception_service_server::PerceptionServiceServer;
+use tonic::service::Routes;
 use tonic::transport::Server;
 use tonic::transport::server::TcpIncoming;
 use tonic_health::ServingStatus;
+use tower::Layer as _;
 
 use std::sync::Arc;
 
@@ -72,6 +74,9 @@ pub struct ServerConfig {
     /// The planner service the session plans and moves through (e.g.
     /// `http://127.0.0.1:50061`); `None`: the session stops before grasps.
     pub planner: Option<String>,
+    /// The built browser GUI (`clients/web/dist`), served at `/`; None or a folder
+    /// without index.html serves a page that says how to build it.
+    pub gui_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for ServerConfig {
@@ -88,6 +93,7 @@ impl Default for ServerConfig {
             ring_capacity: DEFAULT_RING_CAPACITY,
             session_journal: None,
             planner: None,
+            gui_dir: None,
         }
     }
 }
@@ -180,26 +186,26 @@ pub async fn serve_with_listener(
     let reflection_v1 = reflection().build_v1().context("building reflection v1")?;
     let reflection_v1alpha = reflection().build_v1alpha().context("building reflection v1alpha")?;
 
-    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
-    // No server-wide `timeout`: it would also cut long-lived streams
-    // (PushFrames). Unary handlers enforce `request_timeout` themselves and
-    // every call honours the client's `grpc-timeout`.
-    let served = Server::builder()
-        .accept_http1(true)
-        .layer(tonic_web::GrpcWebLayer::new())
-        .http2_keepalive_interval(Some(config.http2_keepalive_interval))
-        .http2_keepalive_timeout(Some(config.http2_keepalive_timeout))
-        .add_service(health)
+    // gRPC-web wraps each gRPC service, not the server: a server-wide layer answers every
+    // plain HTTP/1.1 request (the GUI's page) with 400.
+    let web = tonic_web::GrpcWebLayer::new();
+    let grpc = Routes::new(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
-        .add_service(perception)
-        .add_service(frames)
-        .add_service(simulator)
-        .add_service(session)
+        .add_service(web.layer(perception))
+        .add_service(web.layer(frames))
+        .add_service(web.layer(simulator))
+        .add_service(web.layer(session));
+    let app = grpc.into_axum_router().fallback_service(gui_files(config.gui_dir.as_deref()));
+
+    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    let served = Server::builder()
+        .accept_http1(true)
+        .http2_keepalive_interval(Some(config.http2_keepalive_interval))
+        .http2_keepalive_timeout(Some(config.http2_keepalive_timeout))
+        .add_routes(Routes::from(app))
         .serve_with_incoming_shutdown(incoming, async {
             shutdown.await;
-            // Ends the sources and the open frame streams; graceful shutdown
-            // would otherwise wait for endless streams.
             let _ = stop_tx.send(true);
         })
         .await
@@ -236,6 +242,10 @@ pub async fn run(config: ServerConfig) -> anyhow::Result<()> {
         status.active.device_type,
         status.no_gpu_reason.map(|r| format!("; no GPU: {r}")).unwrap_or_default(),
     );
+    match config.gui_dir.as_deref().filter(|d| d.join("index.html").is_file()) {
+        Some(d) => println!("surrogate: GUI at http://{addr}/ (from {})", d.display()),
+        None => println!("surrogate: GUI not built (bash clients/web/build.sh); http://{addr}/ says so"),
+    }
     serve_with_listener(listener, engine, config, shutdown_signal()).await
 }
 
@@ -266,4 +276,29 @@ async fn shutdown_signal() {
         () = term => {},
     }
     tracing::info!("shutting down");
+}
+
+/// What answers every path that is not a gRPC method: the built GUI, or a page that says how
+/// to build it.
+fn gui_files(dir: Option<&std::path::Path>) -> axum::routing::MethodRouter {
+    match dir.filter(|d| d.join("index.html").is_file()) {
+        Some(d) => axum::routing::get_service(tower_http::services::ServeDir::new(d)),
+        None => {
+            let why = match dir {
+                Some(d) => format!("no index.html in {}", d.display()),
+                None => "no GUI folder given (--gui-dir)".to_string(),
+            };
+            axum::routing::get(move || async move {
+                (
+                    axum::http::StatusCode::NOT_FOUND,
+                    axum::response::Html(format!(
+                        "<!doctype html><title>Surrogate</title><h1>The GUI is not built</h1>\
+                         <p>{why}. Build it with <code>bash clients/web/build.sh</code> \
+                         (or run <code>bash scripts/setup</code>) and start \
+                         <code>surrogate serve --gui-dir clients/web/dist</code>.</p>"
+                    )),
+                )
+            })
+        }
+    }
 }

@@ -21,7 +21,7 @@ use surrogate_proto::v1::{
 };
 use surrogate_session::{
     Affordance, AutoStep, AutonomyLevel, Command, HypothesisSummary, JointType, Phase, PixelRect, RectOp, Session,
-    SessionError, SuggestionSummary, Update, WatchEvent, WorldState,
+    SessionError, SuggestionSummary, Update, ViewCamera, WatchEvent, WorldState,
 };
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
@@ -76,7 +76,7 @@ impl SessionApi {
     /// Applies the robot-side work a command asks for, then the steps its autonomy grants.
     async fn carry_out(&self, command: &Command) -> Result<(), ServiceError> {
         match command {
-            Command::Select { op, rect } => self.select(*op, *rect).await?,
+            Command::Select { op, rect, view } => self.select(*op, *rect, view.as_ref()).await?,
             Command::NextSuggestion | Command::PreviousSuggestion => {
                 let step = if matches!(command, Command::NextSuggestion) { 1 } else { -1 };
                 let state = self.session.snapshot();
@@ -161,15 +161,20 @@ impl SessionApi {
         Ok(())
     }
 
-    async fn select(&self, op: RectOp, rect: PixelRect) -> Result<(), ServiceError> {
+    async fn select(&self, op: RectOp, rect: PixelRect, view: Option<&ViewCamera>) -> Result<(), ServiceError> {
         let state = self.session.snapshot();
         let (selection_id, frame_id) = (state.selection_id.unwrap_or(0), state.frame_id.unwrap_or(0));
         let op = select_op(op);
         if op == pb::SelectOp::Clear && selection_id == 0 {
             return Ok(());
         }
-        let rect = pb::PixelRect { u_min: rect.u_min, v_min: rect.v_min, u_max: rect.u_max, v_max: rect.v_max };
-        let req = SelectRequest { selection_id, frame_id, op: op as i32, rect: Some(rect), view: None };
+        let req = SelectRequest {
+            selection_id,
+            frame_id,
+            op: op as i32,
+            rect: Some(encode_rect(&rect)),
+            view: view.map(encode_view),
+        };
         let resp = affordance::select(&self.perception, req).await.map_err(status_to_error)?;
         self.session.update(&Update::Selection {
             frame_id: resp.frame_id,
@@ -214,10 +219,14 @@ impl SessionApi {
             tokio::time::sleep(std::time::Duration::from_millis(50)).await;
         }
         let (mut selection_id, mut frame_id) = (0, 0);
-        for (op, r) in &state.selection_ops {
-            let op = select_op(*op);
-            let rect = pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max };
-            let req = SelectRequest { selection_id, frame_id, op: op as i32, rect: Some(rect), view: None };
+        for step in &state.selection_ops {
+            let req = SelectRequest {
+                selection_id,
+                frame_id,
+                op: select_op(step.op) as i32,
+                rect: Some(encode_rect(&step.rect)),
+                view: step.view.as_ref().map(encode_view),
+            };
             let resp = affordance::select(&self.perception, req).await.map_err(status_to_error)?;
             (selection_id, frame_id) = (resp.selection_id, resp.frame_id);
         }
@@ -299,7 +308,55 @@ fn hypothesis_in_base(h: &pb::JointHypothesis) -> Option<HypothesisSummary> {
         force_direction: arr(&h.force_direction_in_base)?,
         goal,
     };
-    Some(HypothesisSummary { affordance, score: h.score, description: h.evidence.clone() })
+    Some(HypothesisSummary {
+        affordance,
+        score: h.score,
+        description: h.evidence.clone(),
+        axis_direction_std_rad: h.axis_direction_std_rad,
+        position_std_m: h.position_std_m,
+        radius_m: h.radius_m,
+    })
+}
+
+fn encode_rect(r: &PixelRect) -> pb::PixelRect {
+    pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max }
+}
+
+/// A GUI's view camera from the wire, checked as perception checks it, so the world model
+/// only journals views perception takes.
+fn decode_view(v: &pb::ViewCamera) -> Result<ViewCamera, ServiceError> {
+    let info = v.camera_info.as_ref().ok_or_else(|| ServiceError::missing("select.view.camera_info"))?;
+    let k = surrogate_proto::convert::decode_intrinsics(info, "select.view.camera_info")?;
+    let t = v.view_from_camera.as_ref().ok_or_else(|| ServiceError::missing("select.view.view_from_camera"))?;
+    let iso = surrogate_proto::convert::decode_transform(t, "select.view.view_from_camera")?;
+    let q = iso.rotation.coords;
+    Ok(ViewCamera {
+        width: k.width,
+        height: k.height,
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        view_from_camera_translation_m: iso.translation.vector.into(),
+        view_from_camera_rotation_xyzw: [q.x, q.y, q.z, q.w],
+    })
+}
+
+fn encode_view(v: &ViewCamera) -> pb::ViewCamera {
+    let [x, y, z, w] = v.view_from_camera_rotation_xyzw;
+    let iso = Isometry3::from_parts(
+        NVector3::from(v.view_from_camera_translation_m).into(),
+        nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
+    );
+    pb::ViewCamera {
+        camera_info: Some(pb::CameraInfo {
+            width: v.width,
+            height: v.height,
+            k: vec![v.fx, 0.0, v.cx, 0.0, v.fy, v.cy, 0.0, 0.0, 1.0],
+            ..Default::default()
+        }),
+        view_from_camera: Some(surrogate_proto::convert::encode_transform(&iso)),
+    }
 }
 
 pub(crate) fn status_to_error(s: Status) -> ServiceError {
@@ -308,6 +365,7 @@ pub(crate) fn status_to_error(s: Status) -> ServiceError {
         tonic::Code::NotFound => ServiceError::NotFound(s.message().to_string()),
         tonic::Code::FailedPrecondition => ServiceError::FailedPrecondition(s.message().to_string()),
         tonic::Code::DeadlineExceeded => ServiceError::DeadlineExceeded(s.message().to_string()),
+        tonic::Code::Unavailable => ServiceError::Unavailable(format!("the planner: {}", s.message())),
         _ => ServiceError::Task(s.message().to_string()),
     }
 }
@@ -346,7 +404,8 @@ fn decode_action(action: Option<Action>) -> Result<Command, ServiceError> {
                 (RectOp::Clear, None) => PixelRect { u_min: 0.0, v_min: 0.0, u_max: 1.0, v_max: 1.0 },
                 (_, None) => return Err(ServiceError::missing("select.rect")),
             };
-            Command::Select { op, rect: r }
+            let view = step.view.as_ref().map(decode_view).transpose()?;
+            Command::Select { op, rect: r, view }
         }
         Action::NextSuggestion(_) => Command::NextSuggestion,
         Action::PreviousSuggestion(_) => Command::PreviousSuggestion,
@@ -448,9 +507,10 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
         selection: s
             .selection_ops
             .iter()
-            .map(|(op, r)| pb::SelectionStep {
-                op: select_op(*op) as i32,
-                rect: Some(pb::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max }),
+            .map(|step| pb::SelectionStep {
+                op: select_op(step.op) as i32,
+                rect: Some(encode_rect(&step.rect)),
+                view: step.view.as_ref().map(encode_view),
             })
             .collect(),
         selected_points: s.selected_points,
@@ -473,6 +533,9 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
                 affordance: Some(encode_affordance(&h.affordance)),
                 score: h.score,
                 description: h.description.clone(),
+                axis_direction_std_rad: h.axis_direction_std_rad,
+                position_std_m: h.position_std_m,
+                radius_m: h.radius_m,
             })
             .collect(),
         no_model_reason: s.no_model_reason.clone().unwrap_or_default(),
@@ -515,10 +578,106 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
 }
 
 pub type WatchStream = Pin<Box<dyn Stream<Item = Result<WorldEvent, Status>> + Send>>;
+pub type WatchRobotStream = Pin<Box<dyn Stream<Item = Result<pb::RobotUpdate, Status>> + Send>>;
+
+/// WatchRobot's rate when the caller leaves it at 0, and the most it may ask for.
+const DEFAULT_ROBOT_RATE_HZ: f64 = 20.0;
+const MAX_ROBOT_RATE_HZ: f64 = 100.0;
+
+impl SessionApi {
+    /// The selection's and the segment's points in the base frame, for a GUI to highlight.
+    fn selection_points(&self) -> Result<pb::GetSelectionResponse, ServiceError> {
+        let state = self.session.snapshot();
+        let id = state
+            .selection_id
+            .ok_or_else(|| ServiceError::NotFound(format!("no selection (the task is {:?})", state.phase)))?;
+        let s = self.perception.sessions().get(id)?;
+        let s = affordance::lock(&s);
+        let base_from_camera = s
+            .frame
+            .base_from_camera
+            .ok_or_else(|| ServiceError::FailedPrecondition(format!("frame {} has no base_from_camera", s.frame.id)))?;
+        let to_base = |indices: &[u32]| -> Vec<[f32; 3]> {
+            indices
+                .iter()
+                .map(|&i| s.cloud.points[i as usize])
+                .filter(|p| p.iter().all(|c| c.is_finite()))
+                .map(|p| {
+                    let q = base_from_camera * NPoint3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    [q.x as f32, q.y as f32, q.z as f32]
+                })
+                .collect()
+        };
+        let selected = to_base(&s.selection.indices());
+        // The segment: the current suggestion, or at the manual level the selection itself
+        // once accepted.
+        let segment = if !state.suggestions.is_empty() {
+            affordance::segment_indices(&s, false, id).map(|i| to_base(&i)).unwrap_or_default()
+        } else if state.segment_points.is_some() {
+            selected.clone()
+        } else {
+            Vec::new()
+        };
+        let cloud = |p: &[[f32; 3]]| surrogate_proto::convert::encode_points(p.len() as u32, 1, p, "base_link", None);
+        Ok(pb::GetSelectionResponse {
+            version: state.version,
+            selection_id: id,
+            frame_id: s.frame.id,
+            selected_in_base: Some(cloud(&selected)),
+            segment_in_base: Some(cloud(&segment)),
+        })
+    }
+}
 
 #[tonic::async_trait]
 impl SessionService for SessionApi {
     type WatchStream = WatchStream;
+    type WatchRobotStream = WatchRobotStream;
+
+    async fn watch_robot(&self, req: Request<pb::WatchRobotRequest>) -> Result<Response<WatchRobotStream>, Status> {
+        let rate = req.into_inner().max_rate_hz;
+        if !(rate.is_finite() && (0.0..=MAX_ROBOT_RATE_HZ).contains(&rate)) {
+            return Err(
+                ServiceError::invalid("max_rate_hz", format!("{rate} is not in [0, {MAX_ROBOT_RATE_HZ}]")).into()
+            );
+        }
+        let rate = if rate == 0.0 { DEFAULT_ROBOT_RATE_HZ } else { rate };
+        let robot = self.robot.as_ref().ok_or_else(|| {
+            ServiceError::Unavailable("no planner is connected (surrogate serve --planner URL)".into())
+        })?;
+        let (info, mut states) = robot.watch(rate).await?;
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut stop = self.stop.clone();
+        tokio::spawn(async move {
+            let first = pb::RobotUpdate { kind: Some(pb::robot_update::Kind::Robot(info)) };
+            if tx.send(Ok(first)).await.is_err() {
+                return;
+            }
+            loop {
+                let next = tokio::select! {
+                    n = states.message() => n,
+                    _ = stop.wait_for(|&s| s) => return,
+                };
+                let msg = match next {
+                    Ok(Some(js)) => Ok(pb::RobotUpdate { kind: Some(pb::robot_update::Kind::JointStates(js)) }),
+                    Ok(None) => return,
+                    Err(e) => Err(Status::unavailable(format!("the planner's joint states: {}", e.message()))),
+                };
+                let failed = msg.is_err();
+                if tx.send(msg).await.is_err() || failed {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    }
+
+    async fn get_selection(
+        &self,
+        _req: Request<pb::GetSelectionRequest>,
+    ) -> Result<Response<pb::GetSelectionResponse>, Status> {
+        Ok(Response::new(self.selection_points()?))
+    }
 
     async fn watch(&self, _req: Request<WatchRequest>) -> Result<Response<WatchStream>, Status> {
         let mut watcher = self.session.watch();

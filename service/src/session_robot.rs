@@ -116,6 +116,21 @@ impl RobotLink {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// The planner's robot (with its URDF) and its joint-state stream, for drawing the arm.
+    pub async fn watch(
+        &self,
+        max_rate_hz: f64,
+    ) -> Result<(pb::GetRobotResponse, tonic::Streaming<pb::StreamJointStatesResponse>), ServiceError> {
+        let mut client = self.client();
+        let robot = client.get_robot(pb::GetRobotRequest {}).await.map_err(status_to_error)?.into_inner();
+        let states = client
+            .stream_joint_states(pb::StreamJointStatesRequest { max_rate_hz })
+            .await
+            .map_err(status_to_error)?
+            .into_inner();
+        Ok((robot, states))
+    }
+
     /// Forwards one heartbeat; answers the planner's timeout.
     pub async fn heartbeat(&self) -> Result<u32, ServiceError> {
         let r = self.client().heartbeat(pb::HeartbeatRequest {}).await.map_err(status_to_error)?;

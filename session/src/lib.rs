@@ -14,7 +14,8 @@ pub use hub::{Session, WatchEvent, Watcher};
 pub use journal::{Journal, JournalEntry};
 pub use model::{
     Affordance, AutoStep, AutonomyLevel, Change, Command, EstimateSummary, GraspSummary, HypothesisSummary, JointType,
-    Phase, PixelRect, PlanSummary, Progress, RectOp, SuggestionSummary, Update, WorldModel, WorldState,
+    Phase, PixelRect, PlanSummary, Progress, RectOp, SelectionStep, SuggestionSummary, Update, ViewCamera, WorldModel,
+    WorldState,
 };
 
 /// What can go wrong with a session command; the service maps each to one gRPC status.

@@ -91,6 +91,31 @@ pub struct PixelRect {
     pub v_max: f64,
 }
 
+/// The camera a GUI drew a rectangle in: its own image and where it looks from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ViewCamera {
+    pub width: u32,
+    pub height: u32,
+    /// Pinhole intrinsics, pixels.
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// `view_from_camera` (the frame's camera in the view's optical frame): translation, metres.
+    pub view_from_camera_translation_m: [f64; 3],
+    /// Its rotation, unit quaternion x, y, z, w.
+    pub view_from_camera_rotation_xyzw: [f64; 4],
+}
+
+/// One rectangle of the selection as the supervisor drew it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SelectionStep {
+    pub op: RectOp,
+    pub rect: PixelRect,
+    /// None: drawn in the sensor's own image.
+    pub view: Option<ViewCamera>,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum JointType {
@@ -164,6 +189,15 @@ pub struct HypothesisSummary {
     pub affordance: Affordance,
     pub score: f64,
     pub description: String,
+    /// Standard error of the axis direction, radians.
+    #[serde(default)]
+    pub axis_direction_std_rad: f64,
+    /// Standard error of the axis position (or circle radius), metres.
+    #[serde(default)]
+    pub position_std_m: f64,
+    /// Radius of the fitted circle, metres (0 for lines).
+    #[serde(default)]
+    pub radius_m: f64,
 }
 
 /// One grasp candidate from the planner.
@@ -237,7 +271,7 @@ pub struct WorldState {
     pub controller: Option<String>,
     pub frame_id: Option<u64>,
     pub selection_id: Option<u64>,
-    pub selection_ops: Vec<(RectOp, PixelRect)>,
+    pub selection_ops: Vec<SelectionStep>,
     pub selected_points: u32,
     pub suggestions: Vec<SuggestionSummary>,
     pub current_suggestion: Option<usize>,
@@ -276,6 +310,9 @@ pub enum Command {
     Select {
         op: RectOp,
         rect: PixelRect,
+        /// The view it was drawn in; None: the sensor's image.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        view: Option<ViewCamera>,
     },
     NextSuggestion,
     PreviousSuggestion,
@@ -551,7 +588,7 @@ impl WorldModel {
                 self.state.autonomy = *l;
                 format!("autonomy set to {l:?}")
             }
-            Command::Select { op, rect } => {
+            Command::Select { op, rect, view } => {
                 self.require(
                     command,
                     !phase.has_plan() && phase != Phase::Interrupted,
@@ -583,7 +620,7 @@ impl WorldModel {
                 if *op == RectOp::Clear {
                     self.state.selection_ops.clear();
                 } else {
-                    self.state.selection_ops.push((*op, *rect));
+                    self.state.selection_ops.push(SelectionStep { op: *op, rect: *rect, view: *view });
                 }
                 self.state.phase = if self.state.selection_ops.is_empty() { Phase::Idle } else { Phase::Selecting };
                 format!("selection: {op:?}")

@@ -29,7 +29,14 @@ fn suggestions() -> Update {
 
 fn fitted() -> Update {
     Update::Fitted {
-        hypotheses: vec![HypothesisSummary { affordance: affordance(), score: 0.9, description: "lever".into() }],
+        hypotheses: vec![HypothesisSummary {
+            affordance: affordance(),
+            score: 0.9,
+            description: "lever".into(),
+            axis_direction_std_rad: 0.01,
+            position_std_m: 0.002,
+            radius_m: 0.0,
+        }],
         no_model_reason: None,
     }
 }
@@ -112,7 +119,7 @@ fn approve_level_prepares_everything_and_executes_on_approval() {
     let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
     sup.cmd(Command::TakeControl).unwrap();
     sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
     let s = sup.s.clone();
     s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
     s.update(&suggestions()).unwrap();
@@ -135,7 +142,7 @@ fn manual_level_the_supervisor_sets_segment_axis_and_grasp() {
     let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
     let s = sup.s.clone();
     sup.cmd(Command::TakeControl).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
     s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
     assert_eq!(s.next_automatic_step(), None, "manual: the robot does nothing by itself");
     sup.cmd(Command::AcceptSegment).unwrap();
@@ -162,7 +169,7 @@ fn supervised_level_goes_ahead_and_can_be_paused_and_switched_mid_execution() {
     let s = sup.s.clone();
     sup.cmd(Command::TakeControl).unwrap();
     sup.cmd(Command::SetAutonomy(AutonomyLevel::Supervised)).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
     s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
     s.update(&suggestions()).unwrap();
     run_robot(&s);
@@ -195,9 +202,9 @@ fn out_of_order_commands_say_what_state_the_task_is_in() {
     // Bad input names the field.
     let bad = PixelRect { u_max: 50.0, ..rect() };
     assert!(
-        matches!(sup.cmd(Command::Select { op: RectOp::Add, rect: bad }), Err(SessionError::InvalidArgument { field, .. }) if field == "rect.u_max")
+        matches!(sup.cmd(Command::Select { op: RectOp::Add, rect: bad, view: None }), Err(SessionError::InvalidArgument { field, .. }) if field == "rect.u_max")
     );
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
     sup.s.update(&Update::Selection { frame_id: 1, selection_id: 1, points: 10 }).unwrap();
     sup.cmd(Command::AcceptSegment).unwrap();
     let nan = Affordance { axis_point_m: [f64::NAN, 0.0, 0.0], ..affordance() };
@@ -218,11 +225,14 @@ fn out_of_order_commands_say_what_state_the_task_is_in() {
 fn a_retried_command_acts_once() {
     let s = Session::in_memory();
     s.command("alice", "take", &Command::TakeControl).unwrap();
-    let first = s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+    let first = s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
     assert!(first.is_some());
     let v = s.snapshot().version;
     for _ in 0..3 {
-        assert_eq!(s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect() }).unwrap(), None);
+        assert_eq!(
+            s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap(),
+            None
+        );
     }
     assert_eq!(s.snapshot().version, v);
     assert_eq!(s.snapshot().selection_ops.len(), 1);
@@ -235,7 +245,7 @@ fn a_retried_command_acts_once() {
 fn a_client_without_control_is_refused() {
     let s = Session::in_memory();
     assert!(matches!(
-        s.command("bob", "b1", &Command::Select { op: RectOp::Add, rect: rect() }),
+        s.command("bob", "b1", &Command::Select { op: RectOp::Add, rect: rect(), view: None }),
         Err(SessionError::PermissionDenied(_))
     ));
     s.command("alice", "a1", &Command::TakeControl).unwrap();
@@ -258,7 +268,7 @@ fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
         let mut sup = Sup { s: s.clone(), client: "alice", n: 0 };
         sup.cmd(Command::TakeControl).unwrap();
         sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
-        sup.cmd(Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+        sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
         s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
         s.update(&suggestions()).unwrap();
         run_robot(&s);
@@ -305,7 +315,7 @@ async fn two_watchers_see_the_same_versions_and_a_slow_one_gets_a_snapshot() {
     }
     s.command("alice", "t", &Command::TakeControl).unwrap();
     for i in 0..10 {
-        s.command("alice", &format!("s{i}"), &Command::Select { op: RectOp::Add, rect: rect() }).unwrap();
+        s.command("alice", &format!("s{i}"), &Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
     }
     let (va, vb) = (versions(&mut a, 11).await, versions(&mut b, 11).await);
     assert_eq!(va, (1..=11).collect::<Vec<u64>>());
@@ -350,6 +360,7 @@ fn any_command() -> impl Strategy<Value = Command> {
         (0u8..4, -10.0f64..700.0, -10.0f64..500.0, 0.0f64..200.0).prop_map(|(op, u, v, w)| Command::Select {
             op: [RectOp::Add, RectOp::Intersect, RectOp::Remove, RectOp::Clear][op as usize],
             rect: PixelRect { u_min: u, v_min: v, u_max: u + w, v_max: v + w },
+            view: None,
         }),
         Just(Command::NextSuggestion),
         Just(Command::PreviousSuggestion),

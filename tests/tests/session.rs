@@ -104,7 +104,7 @@ async fn approve_level_prepares_the_lever_from_one_rectangle_and_every_watcher_s
     sup.send(Action::TakeControl(Empty {})).await?;
     sup.send(Action::SetAutonomy(AutonomyLevel::Approve as i32)).await?;
     let rect = rough_rect(&frame, &scene, "lever");
-    let r = sup.send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: Some(rect) })).await?;
+    let r = sup.send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: Some(rect), view: None })).await?;
     // The robot accepted the best suggestion and fitted the lever; grasps need the planner.
     let state = match w1.next().await {
         Some(Ok(_)) => {
@@ -167,7 +167,10 @@ async fn commands_out_of_order_retried_or_without_control() -> anyhow::Result<()
     let s = alice.send(Action::Execute(Empty {})).await.unwrap_err();
     assert_eq!(s.code(), tonic::Code::FailedPrecondition);
     assert!(s.message().contains("Idle"), "says the phase: {}", s.message());
-    let s = alice.send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: None })).await.unwrap_err();
+    let s = alice
+        .send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: None, view: None }))
+        .await
+        .unwrap_err();
     assert_eq!(s.code(), tonic::Code::InvalidArgument);
     assert!(s.message().contains("select.rect"), "{}", s.message());
     let s = alice.send(Action::SetAutonomy(9)).await.unwrap_err();
@@ -192,7 +195,8 @@ async fn a_restarted_service_resumes_the_task_from_its_journal() -> anyhow::Resu
         sup.send(Action::TakeControl(Empty {})).await?;
         sup.send(Action::SetAutonomy(AutonomyLevel::Suggest as i32)).await?;
         let rect = rough_rect(&frame, &scene, "drawer");
-        let r = sup.send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: Some(rect) })).await?;
+        let r =
+            sup.send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: Some(rect), view: None })).await?;
         assert_eq!(r.phase(), TaskPhase::Suggested);
         server.stop().await?;
         r.version
@@ -205,5 +209,92 @@ async fn a_restarted_service_resumes_the_task_from_its_journal() -> anyhow::Resu
     assert_eq!(state.phase(), TaskPhase::Suggested);
     assert_eq!(state.controller, "alice");
     assert!(!state.suggestions.is_empty());
+    server.stop().await
+}
+
+/// A GUI draws in its own camera: a rectangle drawn in a view at half the sensor's resolution
+/// (same pose) selects the same points as the full-size one; GetSelection gives those points
+/// and the robot's suggestion in the base frame; a bad view is refused naming its field and
+/// changes nothing; WatchRobot without a planner says so.
+#[tokio::test]
+async fn a_rectangle_drawn_in_a_gui_view_selects_and_the_points_come_back() -> anyhow::Result<()> {
+    use surrogate_proto::v1::{CameraInfo, GetSelectionRequest, Transform, ViewCamera, WatchRobotRequest};
+    let server = sim_server(None).await?;
+    let scene = server.simulator().get_scene(request(GetSceneRequest {})).await?.into_inner();
+    let frame = latest_frame(&server).await?;
+    let mut sup = Supervisor { client: server.session(), id: "alice", sent: 0 };
+    sup.send(Action::TakeControl(Empty {})).await?;
+    sup.send(Action::SetAutonomy(AutonomyLevel::Suggest as i32)).await?;
+    let rect = rough_rect(&frame, &scene, "lever");
+
+    let none = server.session().get_selection(request(GetSelectionRequest {})).await.unwrap_err();
+    assert_eq!(none.code(), tonic::Code::NotFound, "{none:?}");
+
+    sup.send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: Some(rect), view: None })).await?;
+    let sensor = server.session().get_selection(request(GetSelectionRequest {})).await?.into_inner();
+    let sensor_points = sensor.selected_in_base.as_ref().map_or(0, |c| c.width * c.height);
+    assert!(sensor_points > 300, "{sensor_points}");
+    sup.send(Action::NewTask(Empty {})).await?;
+
+    let k = frame.camera_info.as_ref().map(|c| c.k.clone()).unwrap_or_default();
+    let half = |k: &[f64]| vec![k[0] / 2.0, 0.0, k[2] / 2.0, 0.0, k[4] / 2.0, k[5] / 2.0, 0.0, 0.0, 1.0];
+    let identity = Transform {
+        translation: Some(surrogate_proto::v1::Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
+        rotation: Some(surrogate_proto::v1::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+    };
+    let view = |k: Vec<f64>| ViewCamera {
+        camera_info: Some(CameraInfo { width: 320, height: 240, k, ..CameraInfo::default() }),
+        view_from_camera: Some(identity),
+    };
+    let small = PixelRect {
+        u_min: rect.u_min / 2.0,
+        v_min: rect.v_min / 2.0,
+        u_max: rect.u_max / 2.0,
+        v_max: rect.v_max / 2.0,
+    };
+    let before = sup.send(Action::SetAutonomy(AutonomyLevel::Suggest as i32)).await?.version;
+    let bad = sup
+        .send(Action::Select(SelectionStep {
+            op: SelectOp::Add as i32,
+            rect: Some(small),
+            view: Some(view(vec![0.0; 9])),
+        }))
+        .await
+        .unwrap_err();
+    assert_eq!(bad.code(), tonic::Code::InvalidArgument, "{bad:?}");
+    assert!(bad.message().contains("select.view.camera_info.k"), "{}", bad.message());
+    let after = sup.send(Action::SetAutonomy(AutonomyLevel::Suggest as i32)).await?.version;
+    assert_eq!(after, before + 1, "the refused view changed nothing");
+
+    let r = sup
+        .send(Action::Select(SelectionStep { op: SelectOp::Add as i32, rect: Some(small), view: Some(view(half(&k))) }))
+        .await?;
+    assert_eq!(r.phase(), TaskPhase::Suggested);
+    let got = server.session().get_selection(request(GetSelectionRequest {})).await?.into_inner();
+    let points = got.selected_in_base.as_ref().map_or(0, |c| c.width * c.height);
+    let share = f64::from(points) / f64::from(sensor_points);
+    assert!((0.9..1.1).contains(&share), "half-size view selected {points} of the sensor's {sensor_points}");
+    let segment = got.segment_in_base.as_ref().map_or(0, |c| c.width * c.height);
+    assert!(segment > 100 && segment <= points, "segment {segment} of {points}");
+    // The points are in the base frame: near the lever's true position.
+    let cloud = got.selected_in_base.unwrap_or_default();
+    let lever =
+        scene.mechanisms.iter().find(|m| m.name == "lever").and_then(|m| m.axis_origin_in_base).unwrap_or_default();
+    let f = |i: usize| f32::from_le_bytes([cloud.data[i], cloud.data[i + 1], cloud.data[i + 2], cloud.data[i + 3]]);
+    let step = cloud.point_step as usize;
+    let n = cloud.data.len() / step;
+    let mean: Vec<f64> =
+        (0..3).map(|c| (0..n).map(|p| f64::from(f(p * step + 4 * c))).sum::<f64>() / n as f64).collect();
+    let d = ((mean[0] - lever.x).powi(2) + (mean[1] - lever.y).powi(2) + (mean[2] - lever.z).powi(2)).sqrt();
+    assert!(d < 0.3, "selection centroid {mean:?} is {d} m from the lever's axis point {lever:?}");
+    // The world model keeps the view the rectangle was drawn in.
+    let mut w = server.session().watch(request(WatchRequest {})).await?.into_inner();
+    let snap = w.next().await.ok_or_else(|| anyhow::anyhow!("no snapshot"))??;
+    let step0 = state_of(&snap).and_then(|s| s.selection.first().cloned()).ok_or_else(|| anyhow::anyhow!("no step"))?;
+    assert_eq!(step0.view.and_then(|v| v.camera_info).map(|c| c.width), Some(320));
+
+    let s = server.session().watch_robot(request(WatchRobotRequest { max_rate_hz: 0.0 })).await.unwrap_err();
+    assert_eq!(s.code(), tonic::Code::Unavailable, "{s:?}");
+    assert!(s.message().contains("planner"), "{}", s.message());
     server.stop().await
 }

@@ -12,73 +12,13 @@ use std::time::Duration;
 
 use surrogate_cli::tasks::{Mode, Supervisor, TASKS, Task, TaskReport};
 use surrogate_compute::BackendChoice;
-use surrogate_planner::grpc::server::{self as planner_server, ServerConfig as PlannerServerConfig};
-use surrogate_planner::grpc::simulator::SimulatorSink;
-use surrogate_planner::planner::PR2_RIGHT_TUCKED;
-use surrogate_planner::robot::RobotModel;
-use surrogate_planner::{Planner, PlannerConfig};
 use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, TaskPhase};
-use surrogate_service::server::ServerConfig;
-use surrogate_service::sources::SourceConfig;
-use surrogate_service::sources::sim::SimConfig;
 use surrogate_tests::TestServer;
+
+mod common;
+use common::{SERIAL, Stack, service_config, stack};
 use tokio::net::TcpListener;
-
-/// One stack at a time.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-/// The session service and the planner it moves through.
-struct Stack {
-    service: Option<TestServer>,
-    planner_url: String,
-    planner_stop: Option<tokio::sync::oneshot::Sender<()>>,
-}
-
-fn service_config(planner_url: &str, journal: Option<std::path::PathBuf>) -> ServerConfig {
-    ServerConfig {
-        source: SourceConfig::Sim(SimConfig { seed: 5, tasks_layout: true, rate_hz: 10.0, ..SimConfig::default() }),
-        planner: Some(planner_url.to_string()),
-        session_journal: journal,
-        ..ServerConfig::default()
-    }
-}
-
-/// Starts the planner (our PR2 in the tasks stance, its mechanisms coupled to the service's
-/// simulator) and the service on ephemeral loopback ports.
-async fn stack(journal: Option<std::path::PathBuf>) -> Stack {
-    let planner_listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let planner_url = format!("http://{}", planner_listener.local_addr().unwrap());
-    let service = TestServer::with_config(BackendChoice::Cpu, service_config(&planner_url, journal)).await.unwrap();
-    let mut config = PlannerConfig::pr2_right_arm_with_head(0.3, 0.0, 0.9);
-    config.home = PR2_RIGHT_TUCKED.to_vec();
-    let planner = Planner::new(RobotModel::pr2(), config).unwrap();
-    let sink = SimulatorSink::connect_lazy(&format!("http://{}", service.addr)).unwrap();
-    let api = planner_server::simulated_api(planner, Some(sink));
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(async move {
-        let cfg = PlannerServerConfig::default();
-        planner_server::serve_with_listener(planner_listener, api, &cfg, async {
-            let _ = rx.await;
-        })
-        .await
-    });
-    Stack { service: Some(service), planner_url, planner_stop: Some(tx) }
-}
-
-impl Stack {
-    fn service(&self) -> &TestServer {
-        self.service.as_ref().unwrap()
-    }
-}
-
-impl Drop for Stack {
-    fn drop(&mut self) {
-        if let Some(tx) = self.planner_stop.take() {
-            let _ = tx.send(());
-        }
-    }
-}
 
 async fn supervisor(stack: &Stack, id: &str) -> Supervisor {
     let mut sup = Supervisor::connect(stack.service().channel.clone(), id).await.unwrap();
@@ -227,4 +167,36 @@ async fn a_restarted_service_resumes_the_task_from_its_journal_after_confirmatio
     // The restarted simulator starts from its layout; the pull still has to reach the goal.
     let value = sup.joint_value(task.mechanism).await.unwrap();
     assert!(value - start >= 0.9 * task.goal, "drawer at {value} from {start}");
+}
+
+/// A GUI draws the robot from WatchRobot: the planner's robot with its URDF and the joints it
+/// holds (the torso at 0.3 m), then the arm's joint states in the chain's order.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn watch_robot_gives_the_urdf_then_the_arm_joint_states() {
+    use tokio_stream::StreamExt as _;
+    let _serial = SERIAL.lock().await;
+    let stack = stack(None).await;
+    let mut client = stack.service().session();
+    let bad = client.watch_robot(pb::WatchRobotRequest { max_rate_hz: -1.0 }).await.unwrap_err();
+    assert_eq!(bad.code(), tonic::Code::InvalidArgument);
+    assert!(bad.message().contains("max_rate_hz"), "{}", bad.message());
+    let mut updates = client.watch_robot(pb::WatchRobotRequest { max_rate_hz: 20.0 }).await.unwrap().into_inner();
+    let Some(pb::robot_update::Kind::Robot(robot)) = updates.next().await.unwrap().unwrap().kind else {
+        panic!("the first update is the robot");
+    };
+    assert!(robot.urdf_xml.contains("<robot") && robot.urdf_xml.contains("r_shoulder_pan_joint"));
+    let torso = robot.held_joints.iter().find(|j| j.name == "torso_lift_joint").map(|j| j.position);
+    assert_eq!(torso, Some(0.3), "{:?}", robot.held_joints);
+    assert!(robot.held_joints.iter().all(|h| robot.joints.iter().all(|j| j.name != h.name)));
+    let names: Vec<&str> = robot.joints.iter().map(|j| j.name.as_str()).collect();
+    let t0 = std::time::Instant::now();
+    for _ in 0..5 {
+        let Some(pb::robot_update::Kind::JointStates(js)) = updates.next().await.unwrap().unwrap().kind else {
+            panic!("then joint states");
+        };
+        assert_eq!(js.names.iter().map(String::as_str).collect::<Vec<_>>(), names);
+        assert_eq!(js.positions.len(), names.len());
+    }
+    // 20 Hz: five states take about 0.2 s, not the planner's 100 Hz.
+    assert!(t0.elapsed() >= Duration::from_millis(150), "{:?}", t0.elapsed());
 }

@@ -623,7 +623,7 @@ impl Supervisor {
     ) -> anyhow::Result<pb::WorldState> {
         let rect = Self::rough_rect(view, &truth.target_labels, ROUGH_RECT_SCALE)?;
         let mut s = self
-            .act(Action::Select(pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(rect) }), true)
+            .act(Action::Select(pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(rect), view: None }), true)
             .await?;
         // Wrong segment on screen: step through the suggestions (back to where the robot
         // stopped, it redoes the rest by itself).
@@ -807,7 +807,11 @@ impl Supervisor {
             bail!("the part is not in view");
         }
         for r in &tiles {
-            self.act(Action::Select(pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(*r) }), true).await?;
+            self.act(
+                Action::Select(pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(*r), view: None }),
+                true,
+            )
+            .await?;
         }
         let s = self.act(Action::AcceptSegment(pb::Empty {}), true).await?;
         if s.phase() != TaskPhase::SegmentAccepted {

@@ -38,6 +38,9 @@ struct Shared {
     planner: Mutex<Planner>,
     chain: crate::robot::Chain,
     robot_name: String,
+    urdf_xml: String,
+    /// Joints held at a value (off the chain, or locked), for drawing the robot.
+    held_joints: Vec<(String, f64)>,
     home: Vec<f64>,
     plans: Mutex<HashMap<u64, StoredPlan>>,
     grasps: Mutex<Vec<Grasp>>,
@@ -89,6 +92,14 @@ impl PlannerApi {
             shared: Arc::new(Shared {
                 chain: planner.chain.clone(),
                 robot_name: planner.model.name.clone(),
+                urdf_xml: planner.model.urdf_xml.clone(),
+                held_joints: planner
+                    .config
+                    .joint_values
+                    .iter()
+                    .filter(|(name, _)| !planner.chain.joints.iter().any(|j| &j.name == name))
+                    .cloned()
+                    .collect(),
                 home: planner.config.home.clone(),
                 planner: Mutex::new(planner),
                 plans: Mutex::new(HashMap::new()),
@@ -456,6 +467,13 @@ impl PlannerService for PlannerApi {
             current_positions: self.current_positions(),
             max_gripper_opening_m: GraspOptions::default().gripper.max_opening_m,
             heartbeat_timeout_ms: HEARTBEAT_TIMEOUT.as_millis() as u32,
+            urdf_xml: self.shared.urdf_xml.clone(),
+            held_joints: self
+                .shared
+                .held_joints
+                .iter()
+                .map(|(name, position)| pb::HeldJoint { name: name.clone(), position: *position })
+                .collect(),
         }))
     }
 

@@ -99,8 +99,13 @@ impl SessionApi {
                 }
             }
             Command::Resume => {
-                if let Some(r) = &self.robot {
-                    r.resume().await?;
+                if let Some(r) = &self.robot
+                    && let Err(e) = r.resume().await
+                {
+                    // The arm did not move (e.g. no fresh heartbeat): the world model must
+                    // not say it executes.
+                    self.session.update(&Update::Halted(format!("resume refused: {e}")))?;
+                    return Err(e);
                 }
             }
             Command::Cancel => {

@@ -104,6 +104,15 @@ async fn a_lost_heartbeat_stops_the_arm_and_only_the_controller_resumes_it() {
     let t_later = still.progress.as_ref().unwrap().time_s;
     assert!(t_later - t_stop < 0.5, "the arm kept going: {t_stop} -> {t_later}");
 
+    // Resume without a fresh heartbeat: the planner refuses, and the world model says the
+    // task is still paused, not executing.
+    let _ = sup.send(Action::Resume(pb::Empty {})).await;
+    let refused = sup
+        .wait_until(Duration::from_secs(5), |s| s.events.iter().any(|e| e.text.contains("resume refused")))
+        .await
+        .unwrap();
+    assert_eq!(refused.phase(), TaskPhase::Paused, "{:?}", refused.events.last());
+
     // Back online, she resumes; the task completes.
     sup.start_heartbeat();
     tokio::time::sleep(Duration::from_millis(300)).await;

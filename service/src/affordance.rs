@@ -71,6 +71,13 @@ impl Sessions {
         (id, session)
     }
 
+    /// A frame a live selection holds frozen, though it may have left the ring (so every
+    /// supervisor view can show the cloud the selection is on).
+    pub fn frozen_frame(&self, frame_id: u64) -> Option<Arc<Frame>> {
+        let sessions: Vec<_> = self.inner().map.values().cloned().collect();
+        sessions.iter().map(|s| Arc::clone(&lock(s).frame)).find(|f| f.id == frame_id)
+    }
+
     pub fn get(&self, id: u64) -> Result<Arc<Mutex<SelectionSession>>, ServiceError> {
         if id == 0 {
             return Err(ServiceError::invalid("selection_id", "is required (Select returns one)"));

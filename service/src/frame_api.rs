@@ -284,7 +284,11 @@ impl FrameService for FrameApi {
     async fn get_frame(&self, req: Request<GetFrameRequest>) -> Result<Response<GetFrameResponse>, Status> {
         let req = req.into_inner();
         let view = validate_view(req.view, "view")?;
-        let frame = self.store.frame_for_request(req.frame_id)?;
+        let frame = match self.store.frame_for_request(req.frame_id) {
+            Ok(f) => f,
+            // Out of the ring but frozen by a selection: still served.
+            Err(e) => self.perception.sessions().frozen_frame(req.frame_id).filter(|_| req.frame_id != 0).ok_or(e)?,
+        };
         let (frame, backend) = self.render_view(frame, &view).await?;
         Ok(Response::new(GetFrameResponse { frame: Some(frame), backend }))
     }

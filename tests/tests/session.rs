@@ -293,6 +293,20 @@ async fn a_rectangle_drawn_in_a_gui_view_selects_and_the_points_come_back() -> a
     let step0 = state_of(&snap).and_then(|s| s.selection.first().cloned()).ok_or_else(|| anyhow::anyhow!("no step"))?;
     assert_eq!(step0.view.and_then(|v| v.camera_info).map(|c| c.width), Some(320));
 
+    // The frozen frame is served after it has left the ring (so a second GUI can show it).
+    use surrogate_proto::v1::GetFrameSourceRequest;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while server.frames().get_frame_source(request(GetFrameSourceRequest {})).await?.into_inner().oldest_frame_id
+        <= got.frame_id
+    {
+        assert!(tokio::time::Instant::now() < deadline, "the ring never moved past frame {}", got.frame_id);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let view = FrameView { content: FrameContent::Images as i32, ..FrameView::default() };
+    let frozen =
+        server.frames().get_frame(request(GetFrameRequest { frame_id: got.frame_id, view: Some(view) })).await?;
+    assert_eq!(frozen.into_inner().frame.map(|f| f.frame_id), Some(got.frame_id));
+
     let s = server.session().watch_robot(request(WatchRobotRequest { max_rate_hz: 0.0 })).await.unwrap_err();
     assert_eq!(s.code(), tonic::Code::Unavailable, "{s:?}");
     assert!(s.message().contains("planner"), "{}", s.message());

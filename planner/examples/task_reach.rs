@@ -17,9 +17,12 @@
 
 use std::time::{Duration, Instant};
 
+#[path = "../tests/common/busybox.rs"]
+mod busybox;
+use busybox::BusyBox;
+
 use nalgebra::{Point3, Unit, Vector3};
 use surrogate_planner::affordance::{AffordanceMotion, AffordanceOptions, affordance_path};
-use surrogate_planner::collision::TablePlane;
 use surrogate_planner::grasp::{GraspOptions, Plane, plan_grasps, principal_axes};
 use surrogate_planner::ik::IkOptions;
 use surrogate_planner::planner::PR2_RIGHT_TUCKED;
@@ -57,49 +60,7 @@ struct Layout {
     head: HeadPose,
 }
 
-struct Rendered {
-    scene: Scene,
-    points: Vec<Point3<f64>>,
-    labels: Vec<u16>,
-    camera_in_base: Point3<f64>,
-    table: TablePlane,
-}
-
-fn render(layout: &Layout) -> Result<Rendered, Box<dyn std::error::Error>> {
-    let scene = Scene::busy_box(&layout.params)?;
-    let kinect = VirtualKinect::pr2_head(layout.head, CameraIntrinsics::KINECT, NoiseModel::kinect())?;
-    let k = kinect.intrinsics;
-    let frame = Renderer::new(kinect).render(&scene, 0, 0.0, 7);
-    let base_from_camera = frame.truth.base_from_camera.to_isometry();
-    let mut points = Vec::with_capacity(frame.depth_m.len());
-    for v in 0..frame.height as usize {
-        for u in 0..frame.width as usize {
-            let z = f64::from(frame.depth_m[v * frame.width as usize + u]);
-            points.push(if z.is_finite() && z > 0.0 {
-                base_from_camera * Point3::new((u as f64 - k.cx) * z / k.fx, (v as f64 - k.cy) * z / k.fy, z)
-            } else {
-                Point3::new(f64::NAN, f64::NAN, f64::NAN)
-            });
-        }
-    }
-    let t = &scene.params().table;
-    let (c, s) = (t.yaw_rad.cos(), t.yaw_rad.sin());
-    let centre = Vector3::new(t.near_edge_x_m + t.depth_x_m / 2.0, t.center_y_m, 0.0);
-    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-    for (dx, dy) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
-        let (x, y) = (dx * t.depth_x_m / 2.0, dy * t.width_y_m / 2.0);
-        let p = [centre.x + c * x - s * y, centre.y + s * x + c * y];
-        for i in 0..2 {
-            lo[i] = lo[i].min(p[i]);
-            hi[i] = hi[i].max(p[i]);
-        }
-    }
-    let table = TablePlane { normal: Vector3::z(), d: -t.top_z_m, xy_min: lo, xy_max: hi, thickness_m: t.thickness_m };
-    let camera_in_base = Point3::from(base_from_camera.translation.vector);
-    Ok(Rendered { scene, points, labels: frame.labels, camera_in_base, table })
-}
-
-impl Rendered {
+impl BusyBox {
     fn points_of(&self, mechanism: &str, parts: Option<&[&str]>, moving_only: bool) -> Vec<Point3<f64>> {
         let ids: Vec<u16> = self
             .scene
@@ -112,18 +73,19 @@ impl Rendered {
             })
             .map(|l| l.id)
             .collect();
-        self.points
-            .iter()
-            .zip(&self.labels)
-            .filter(|(p, l)| p.x.is_finite() && ids.contains(l))
-            .map(|(p, _)| *p)
-            .collect()
+        self.points_with_labels(&ids)
     }
+}
+
+fn render(layout: &Layout) -> Result<BusyBox, Box<dyn std::error::Error>> {
+    let scene = Scene::busy_box(&layout.params)?;
+    let kinect = VirtualKinect::pr2_head(layout.head, CameraIntrinsics::KINECT, NoiseModel::kinect())?;
+    Ok(BusyBox::from_scene(scene, kinect, 7))
 }
 
 fn run_task(
     planner: &mut Planner,
-    r: &Rendered,
+    r: &BusyBox,
     layout: &str,
     task: &Task,
 ) -> Result<String, Box<dyn std::error::Error>> {
@@ -165,7 +127,7 @@ fn run_task(
     let support = Plane { normal: Unit::new_normalize(r.table.normal), d: r.table.d };
     let options = GraspOptions { max_grasps: 60, ..GraspOptions::default() };
     let grasps = plan_grasps(&seg, &normal, Some(&support), &options)?;
-    let world = build_world(&cloud(r), Some(&moving), Some(r.table.clone()), &WorldOptions::default());
+    let world = build_world(&r.cloud(), Some(&moving), Some(r.table.clone()), &WorldOptions::default());
     planner.set_world(world);
     let home = planner.config.home.clone();
     let ik = IkOptions { budget: None, max_attempts: 200, ..IkOptions::default() };
@@ -273,10 +235,6 @@ fn run_task(
     }))
 }
 
-fn cloud(r: &Rendered) -> Vec<Point3<f64>> {
-    r.points.iter().filter(|p| p.x.is_finite()).copied().collect()
-}
-
 /// Moving-part pixels of every mechanism (noise off), to check everything stays in view.
 fn in_view(layout: &Layout) -> Result<String, Box<dyn std::error::Error>> {
     let scene = Scene::busy_box(&layout.params)?;
@@ -382,8 +340,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// Where the home configuration's spheres come closest to the scene cloud.
-fn diag(planner: &mut Planner, r: &Rendered) {
-    let world = build_world(&cloud(r), None, Some(r.table.clone()), &WorldOptions::default());
+fn diag(planner: &mut Planner, r: &BusyBox) {
+    let world = build_world(&r.cloud(), None, Some(r.table.clone()), &WorldOptions::default());
     planner.set_world(world);
     let home = planner.config.home.clone();
     eprintln!(
@@ -391,7 +349,7 @@ fn diag(planner: &mut Planner, r: &Rendered) {
         planner.chain.fk(&home).translation.vector,
         planner.checker.contact(&home)
     );
-    let pts = cloud(r);
+    let pts = r.cloud();
     for (link, s) in planner.checker.moving_spheres(&home) {
         let d = pts.iter().map(|p| (p - s.center).norm()).fold(f64::MAX, f64::min);
         if d < s.radius_m + 0.05 {
@@ -402,7 +360,7 @@ fn diag(planner: &mut Planner, r: &Rendered) {
                 continue;
             };
             let p = r.points[i];
-            let l = &r.scene.labels()[r.labels[i] as usize];
+            let l = &r.scene.labels()[r.frame.labels[i] as usize];
             eprintln!(
                 "{link} sphere {:?} r {:.3} nearest {:.3} at {:?} ({:?} {})",
                 s.center, s.radius_m, d, p, l.mechanism, l.part

@@ -30,7 +30,7 @@ use crate::affordance;
 use crate::error::ServiceError;
 use crate::frames::wire;
 use crate::perception::PerceptionApi;
-use crate::session_robot::RobotLink;
+use crate::session_robot::{RobotLink, points_in_base, wire_point};
 use crate::sources::sim::SimHandle;
 
 /// Default goal of a fitted affordance: a quarter turn's half (revolute), or 10 cm.
@@ -603,15 +603,7 @@ impl SessionApi {
             .base_from_camera
             .ok_or_else(|| ServiceError::FailedPrecondition(format!("frame {} has no base_from_camera", s.frame.id)))?;
         let to_base = |indices: &[u32]| -> Vec<[f32; 3]> {
-            indices
-                .iter()
-                .map(|&i| s.cloud.points[i as usize])
-                .filter(|p| p.iter().all(|c| c.is_finite()))
-                .map(|p| {
-                    let q = base_from_camera * NPoint3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                    [q.x as f32, q.y as f32, q.z as f32]
-                })
-                .collect()
+            points_in_base(&base_from_camera, &s.cloud.points, indices).iter().map(wire_point).collect()
         };
         let selected = to_base(&s.selection.indices());
         // The segment: the current suggestion, or at the manual level the selection itself

@@ -314,12 +314,7 @@ impl SessionApi {
             ))
         })?;
         let indices = affordance::segment_indices(&s, state.suggestions.is_empty(), id)?;
-        let points = indices
-            .iter()
-            .map(|&i| s.cloud.points[i as usize])
-            .filter(|p| p.iter().all(|c| c.is_finite()))
-            .map(|p| base_from_camera * NPoint3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
-            .collect();
+        let points = points_in_base(&base_from_camera, &s.cloud.points, &indices);
         Ok((points, NPoint3::from(base_from_camera.translation.vector)))
     }
 
@@ -401,14 +396,10 @@ impl SessionApi {
             .iter()
             .enumerate()
             .filter(|(i, _)| (i % width).is_multiple_of(SCENE_STRIDE) && (i / width).is_multiple_of(SCENE_STRIDE))
-            .map(|(_, p)| p)
-            .filter(|p| p.iter().all(|c| c.is_finite()))
-            .map(|p| {
-                let q = base_from_camera * NPoint3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                [q.x as f32, q.y as f32, q.z as f32]
-            })
+            .filter_map(|(_, p)| point_in_base(&base_from_camera, p))
+            .map(|q| wire_point(&q))
             .collect();
-        let seg: Vec<[f32; 3]> = segment.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+        let seg: Vec<[f32; 3]> = segment.iter().map(wire_point).collect();
         Ok(pb::CollisionScene {
             cloud: Some(encode_points(points.len() as u32, 1, &points, BASE_FRAME_ID, Some(frame.timestamp))),
             segment: Some(encode_points(seg.len() as u32, 1, &seg, BASE_FRAME_ID, Some(frame.timestamp))),
@@ -847,4 +838,25 @@ fn estimate_summary(e: &pb::JointEstimate) -> EstimateSummary {
         confidence: e.confidence,
         axis_difference_rad: known.then_some(e.supervisor_axis_error_rad),
     }
+}
+
+/// A camera-frame cloud point in the base frame; None where the pixel has no depth.
+pub(crate) fn point_in_base(base_from_camera: &Isometry3<f64>, p: &[f32; 3]) -> Option<NPoint3<f64>> {
+    p.iter()
+        .all(|c| c.is_finite())
+        .then(|| base_from_camera * NPoint3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+}
+
+/// The points of a frame's cloud at `indices` that have depth, in the base frame.
+pub(crate) fn points_in_base(
+    base_from_camera: &Isometry3<f64>,
+    cloud: &[[f32; 3]],
+    indices: &[u32],
+) -> Vec<NPoint3<f64>> {
+    indices.iter().filter_map(|&i| point_in_base(base_from_camera, &cloud[i as usize])).collect()
+}
+
+/// A point as the wire's float32 clouds carry it.
+pub(crate) fn wire_point(p: &NPoint3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
 }

@@ -21,7 +21,11 @@ impl BusyBox {
     /// Renders frame 0 of the default (None) or a random layout with noise seed `seed`.
     pub fn render(layout: Option<u64>, seed: u64) -> BusyBox {
         let scene = layout.map_or_else(Scene::default_busy_box, Scene::random_busy_box);
-        let kinect = VirtualKinect::default_pr2();
+        Self::from_scene(scene, VirtualKinect::default_pr2(), seed)
+    }
+
+    /// Renders frame 0 of `scene` seen by `kinect`, with noise seed `seed`.
+    pub fn from_scene(scene: Scene, kinect: VirtualKinect, seed: u64) -> BusyBox {
         let k = kinect.intrinsics;
         let frame = Renderer::new(kinect).render(&scene, 0, 0.0, seed);
         let base_from_camera = frame.truth.base_from_camera.to_isometry();

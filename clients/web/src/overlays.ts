@@ -6,6 +6,7 @@ import * as THREE from "three";
 import { JointKind } from "./gen/surrogate/v1/simulator_pb";
 import type { Affordance, WorldState } from "./gen/surrogate/v1/session_pb";
 import { DEG, vec } from "./math";
+import { changeKey } from "./world";
 
 /** An affordance in three.js terms. */
 export interface Aff {
@@ -144,21 +145,18 @@ export class Overlays {
   update(s: WorldState, affordanceNow: Aff | null): void {
     this.state = s;
     // Progress comes a few times a second; rebuild only when what is drawn changed.
-    const key = JSON.stringify(
-      [
-        s.suggestions,
-        s.currentSuggestion,
-        s.segmentPoints,
-        s.hypotheses,
-        s.chosenHypothesis,
-        s.affordanceProposed,
-        s.affordance,
-        s.grasps,
-        s.chosenGrasp,
-        s.estimate,
-      ],
-      (_, v) => (typeof v === "bigint" ? v.toString() : v),
-    );
+    const key = changeKey([
+      s.suggestions,
+      s.currentSuggestion,
+      s.segmentPoints,
+      s.hypotheses,
+      s.chosenHypothesis,
+      s.affordanceProposed,
+      s.affordance,
+      s.grasps,
+      s.chosenGrasp,
+      s.estimate,
+    ]);
     if (key === this.key) return;
     this.key = key;
     dispose(this.fixed);

@@ -16,7 +16,7 @@ import { JointKind } from "./gen/surrogate/v1/simulator_pb";
 import { DEG, fmt, fmtVec, pbVec } from "./math";
 import type { Action, CommandOutcome } from "./rpc";
 import type { Connection } from "./world";
-import { isAdjustable, isTerminal, phaseName } from "./world";
+import { changeKey, isAdjustable, isTerminal, phaseName } from "./world";
 import * as THREE from "three";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => {
@@ -324,21 +324,18 @@ export class Panels {
   private listsKey = "";
 
   private lists(s: WorldState): void {
-    const key = JSON.stringify(
-      [
-        s.suggestions,
-        s.currentSuggestion,
-        s.segmentPoints,
-        s.hypotheses,
-        s.chosenHypothesis,
-        s.noModelReason,
-        s.estimate,
-        s.grasps,
-        s.chosenGrasp,
-        s.autonomy,
-      ],
-      (_, v) => (typeof v === "bigint" ? v.toString() : v),
-    );
+    const key = changeKey([
+      s.suggestions,
+      s.currentSuggestion,
+      s.segmentPoints,
+      s.hypotheses,
+      s.chosenHypothesis,
+      s.noModelReason,
+      s.estimate,
+      s.grasps,
+      s.chosenGrasp,
+      s.autonomy,
+    ]);
     if (key === this.listsKey) return;
     this.listsKey = key;
     const sug = $("suggestions");
@@ -412,7 +409,7 @@ export class Panels {
   private adjustForm(s: WorldState): void {
     const a = s.affordance;
     const key = a
-      ? JSON.stringify([
+      ? changeKey([
           a.axisPointInBase,
           a.axisDirectionInBase,
           a.graspPointInBase,

@@ -3,6 +3,12 @@
 import { TaskPhase, type WorldState } from "./gen/surrogate/v1/session_pb";
 import { errorText, session, sleep } from "./rpc";
 
+/** A comparable key of some parts of the world state, so a view redraws only when they change
+ * (the generated messages hold bigints, which JSON cannot write as they are). */
+export function changeKey(parts: unknown[]): string {
+  return JSON.stringify(parts, (_, v) => (typeof v === "bigint" ? v.toString() : v));
+}
+
 export type Listener = (state: WorldState, previous: WorldState | null) => void;
 
 export interface Connection {

@@ -117,18 +117,14 @@ pub fn window_normal(cloud: &Cloud, u: u32, v: u32, params: &NormalParams) -> Po
     let mut n = 0u32;
     let mut s = [0f32; 3];
     let mut ss = [0f32; 6];
-    for dv in -r..=r {
-        let vv = v as i64 + dv;
-        if vv < 0 || vv >= h {
-            continue;
-        }
-        for du in -r..=r {
-            let uu = u as i64 + du;
-            if uu < 0 || uu >= w {
-                continue;
-            }
-            let q = cloud.points[(vv * w + uu) as usize];
-            if !is_finite(&q) {
+    // The window clamped to the image once, then row slices: the same points in the same
+    // order as the WGSL twin's loop, without a bounds test per point.
+    let (u0, u1) = ((u as i64 - r).max(0) as usize, (u as i64 + r).min(w - 1) as usize);
+    let (v0, v1) = ((v as i64 - r).max(0) as usize, (v as i64 + r).min(h - 1) as usize);
+    for vv in v0..=v1 {
+        let row = &cloud.points[vv * w as usize + u0..=vv * w as usize + u1];
+        for q in row {
+            if !is_finite(q) {
                 continue;
             }
             // Relative to the centre point: small numbers keep f32 exact enough.

@@ -13,6 +13,7 @@
 //! +z forward), metres.
 
 mod normals;
+mod regions;
 mod selection;
 mod suggest;
 

@@ -308,8 +308,21 @@ fn sim_frame(k: &dyn Kernels, layout: u64) -> SimFrame {
     for (name, lo, hi) in joints {
         scene.set_joint(&name, rng.random_range(lo..=hi)).expect("within limits");
     }
-    let camera = VirtualKinect::default_pr2();
-    let frame = Renderer::new(camera.clone()).render(&scene, 0, 0.0, 7 + layout);
+    render(k, scene, VirtualKinect::default_pr2(), 7 + layout)
+}
+
+/// The tasks layout at its start values, seen from the stance the tasks use (what the demo
+/// and the GUI show).
+fn tasks_frame(k: &dyn Kernels) -> SimFrame {
+    let scene = Scene::busy_box(&surrogate_sim::BusyBoxParams::right_arm_reach()).expect("tasks layout");
+    let pr2 = VirtualKinect::default_pr2();
+    let camera = VirtualKinect::pr2_head(surrogate_sim::HeadPose::RIGHT_ARM_REACH, pr2.intrinsics, pr2.noise)
+        .expect("tasks stance");
+    render(k, scene, camera, 7)
+}
+
+fn render(k: &dyn Kernels, scene: Scene, camera: VirtualKinect, seed: u64) -> SimFrame {
+    let frame = Renderer::new(camera.clone()).render(&scene, 0, 0.0, seed);
     let depth = DepthImage { width: frame.width, height: frame.height, depth_m: frame.depth_m.clone() };
     let cloud = k.unproject(&depth, &Intrinsics::KINECT_640X480).expect("unproject");
     let normals = k.normals_organized(&cloud, &NormalParams::default()).expect("normals");
@@ -438,6 +451,9 @@ fn busy_box_accuracy(k: &dyn Kernels, required_fraction: f64) {
             let mut params = SuggestParams { seed: layout, ..SuggestParams::default() };
             if std::env::var("SEG_NO_ABSORB").is_ok() {
                 params.absorb_slab_m = 0.0;
+            }
+            if std::env::var("SEG_NO_SPLIT").is_ok() {
+                params.split_by_colour = false;
             }
             if std::env::var("SEG_NO_BAND").is_ok() {
                 params.edge_band_px = 0;
@@ -590,37 +606,54 @@ macro_rules! per_backend {
     };
 }
 
-per_backend!(box_faces_never_merge, suggestions_are_reproducible, selection_normals_match_full_frame);
+per_backend!(
+    box_faces_never_merge,
+    suggestions_are_reproducible,
+    selection_normals_match_full_frame,
+    tasks_layout_suggestions_are_whole_parts
+);
 
-// Issue 4's IoU target (>= 0.85 in 90% of cases) is not met yet: 72 of 84 cases (86%) on
-// the CPU. By kind: lever, faucet, soda box 12/12, drawer 11, steering wheel 10, valve 9 (one
-// valve hidden behind the soda box, whose top ranks first), box flap 6 (an open flap takes
-// in the band of the box wall below it that lies within the distance threshold, in nearly
-// the same colour). The floor tests below keep what is reached; the target tests stay
-// ignored until it is met.
+/// The tasks layout from the tasks' stance (what the demo shows): each part's best
+/// suggestion holds it whole. A wheel seen this close shows its rim's shading bands
+/// clearly; they are one part, not two faces.
+fn tasks_layout_suggestions_are_whole_parts(k: &dyn Kernels) {
+    let f = tasks_frame(k);
+    let mut checked = 0;
+    for m in &f.scene.mechanisms {
+        let truth = truth_set(&f, &m.name, m.kind);
+        if truth.len() < MIN_TRUTH_PIXELS {
+            continue;
+        }
+        let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
+        let mut sel = Selection::for_cloud(&f.cloud);
+        sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+        let s = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &SuggestParams::default())
+            .expect("suggest");
+        let best = s.first().map_or(0.0, |s| iou(&s.indices, &truth));
+        println!("tasks layout, {}: IoU {best:.3}", m.name);
+        // The flap starts nearly closed, its top face a sliver from this stance, and the
+        // steering wheel runs off the image's right edge: neither is whole to begin with.
+        if !matches!(m.kind, MechanismKind::BoxFlap | MechanismKind::SteeringWheel) {
+            assert!(best >= 0.9, "{}: the best suggestion's IoU is {best:.3}", m.name);
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 5, "lever, valve, drawer, soda box and faucet are in view");
+}
+
+// Issue 4's IoU target: the best suggestion reaches IoU 0.85 in at least 90% of the seeded
+// cases. On the CPU 77 of 84 (92%): lever, faucet, soda box, drawer 12/12, box flap and
+// steering wheel 10, valve 9 (one valve hidden behind the soda box, whose top ranks first).
+// The two flaps missed: one nearly closed (318 pixels, its edge faces apart) and one open 75
+// degrees over a box wall of its colour, whose band below the hinge joins it.
 #[test]
-#[ignore = "issue 4 target not met yet: 72/84 cases (86%) reach IoU 0.85, 90% needed"]
-fn busy_box_accuracy_target_cpu() {
+fn busy_box_accuracy_cpu() {
     busy_box_accuracy(cpu(), 0.9)
 }
 
 #[test]
-#[ignore = "issue 4 target not met yet (as on the CPU)"]
-fn busy_box_accuracy_target_gpu() {
+fn busy_box_accuracy_gpu() {
     if let Some(b) = gpu() {
         busy_box_accuracy(b, 0.9)
-    }
-}
-
-/// What is reached now, with a little room for the seeds' spread: a regression guard.
-#[test]
-fn busy_box_accuracy_floor_cpu() {
-    busy_box_accuracy(cpu(), 0.82)
-}
-
-#[test]
-fn busy_box_accuracy_floor_gpu() {
-    if let Some(b) = gpu() {
-        busy_box_accuracy(b, 0.75)
     }
 }

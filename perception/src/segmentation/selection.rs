@@ -163,11 +163,14 @@ impl Selection {
             u_max: rect.u_max.min(k.width as f64 - 0.5),
             v_max: rect.v_max.min(k.height as f64 - 0.5),
         };
+        // A matrix rotates a point in a third of a quaternion's operations.
+        let rotation = view.view_from_cloud.rotation.to_rotation_matrix().into_inner();
+        let translation = view.view_from_cloud.translation.vector;
         let inside = |p: &surrogate_compute::Point3| -> bool {
             if !surrogate_compute::types::is_finite(p) {
                 return false;
             }
-            let q = view.view_from_cloud * NPoint3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let q = rotation * NPoint3::new(p[0] as f64, p[1] as f64, p[2] as f64) + translation;
             // Behind (or in the plane of) the camera a pinhole projection flips sign and
             // would land inside mirrored rectangles.
             if !(q.z > 0.0) {
@@ -177,15 +180,23 @@ impl Selection {
             let v = k.fy * q.y / q.z + k.cy;
             clipped.contains(u, v)
         };
-        for (m, p) in self.mask.iter_mut().zip(&cloud.points) {
-            *m = match op {
-                SelectOp::Add => *m || inside(p),
-                SelectOp::Intersect => *m && inside(p),
-                SelectOp::Remove => *m && !inside(p),
-                SelectOp::Clear => false,
-            };
-        }
-        self.count = self.mask.iter().filter(|&&m| m).count();
+        // Every point is projected into the view: in parallel, it is most of a rectangle's cost.
+        use rayon::prelude::*;
+        self.count = self
+            .mask
+            .par_iter_mut()
+            .zip(cloud.points.par_iter())
+            .with_min_len(4096)
+            .map(|(m, p)| {
+                *m = match op {
+                    SelectOp::Add => *m || inside(p),
+                    SelectOp::Intersect => *m && inside(p),
+                    SelectOp::Remove => *m && !inside(p),
+                    SelectOp::Clear => false,
+                };
+                usize::from(*m)
+            })
+            .sum();
         Ok(())
     }
 

@@ -55,6 +55,10 @@ pub struct SuggestParams {
     /// plane: the curved parts of a wheel (rim tube, spokes, hub) around the planar band a
     /// plane finds, and a plate's thin edge faces. 0 turns it off.
     pub absorb_slab_m: f32,
+    /// Each plane's cluster is split into regions of one colour by their mean colours
+    /// ([`super::regions::split_by_colour`]): parts in one plane that the pixel test cannot
+    /// part along a long seam.
+    pub split_by_colour: bool,
 }
 
 impl Default for SuggestParams {
@@ -73,6 +77,7 @@ impl Default for SuggestParams {
             max_suggestions: 16,
             colour_max_angle_rad: 6f64.to_radians(),
             absorb_slab_m: 0.02,
+            split_by_colour: true,
         }
     }
 }
@@ -216,7 +221,11 @@ impl SuggestionCursor {
 ///    engine scores all hypotheses on a subsample; the best few are re-scored with the
 ///    normal test, the winner is refit by least squares and its inliers gathered from all
 ///    remaining points (distance and normal tests, plus the edge band).
-/// 2. Each plane's inliers are split into connected clusters on the pixel grid.
+/// 2. Each plane's inliers are split into connected clusters on the pixel grid, and each
+///    cluster into its flat faces of one colour ([`super::regions::split_by_colour`]): an
+///    open flap standing in the plane of the box wall below it, in a slightly different
+///    colour or facing a little differently, is one connected cluster until then. Then
+///    neighbouring pieces merge and take in leftovers (curved and thin parts).
 /// 3. Each cluster scores `share * (1 - border_fraction)^2 * exp(-center_offset^2 / 2)`:
 ///    `share` is its fraction of the selected points (the supervisor framed the part, so it
 ///    fills much of the rectangle), `border_fraction` penalises what the rectangle cuts
@@ -250,10 +259,13 @@ pub fn suggest_segments(
     if selection.is_empty() {
         return Err(SegmentationError::invalid("selection", "nothing is selected"));
     }
-    surrogate_compute::types::validate_points(&cloud.points, "cloud", true)?;
     let grid = Grid { width: cloud.width as usize, height: cloud.height as usize };
     let points = &cloud.points;
-    let selected: Vec<u32> = selection.indices().into_iter().filter(|&i| is_finite(&points[i as usize])).collect();
+    let indices = selection.indices();
+    // Only selected points are read, so only they are checked (NaN stands for no depth).
+    let selected_points: Vec<Point3> = indices.iter().map(|&i| points[i as usize]).collect();
+    surrogate_compute::types::validate_points(&selected_points, "cloud", true)?;
+    let selected: Vec<u32> = indices.into_iter().filter(|&i| is_finite(&points[i as usize])).collect();
     if selected.is_empty() {
         return Err(SegmentationError::invalid("selection", "no selected point has depth"));
     }
@@ -263,7 +275,15 @@ pub fn suggest_segments(
     let thr = params.distance_threshold_m as f64;
     // Per pixel: 0 free, 1 taken by an earlier plane, 2 taken by the current plane.
     let mut state = vec![0u8; grid.len()];
+    // Per-pixel scratch, handed back all false / all `u32::MAX` by each user: one
+    // allocation per call instead of one per plane and per cluster.
+    let mut mark = vec![false; grid.len()];
+    let mut label = vec![u32::MAX; grid.len()];
     let mut clusters: Vec<Vec<u32>> = Vec::new();
+    // The plane cluster each region came from: regions split from one by colour never merge
+    // again.
+    let mut origin: Vec<u32> = Vec::new();
+    let mut plane_clusters = 0u32;
     for plane_i in 0..params.max_planes {
         let pool: Vec<u32> = selected.iter().copied().filter(|&i| state[i as usize] == 0).collect();
         if pool.len() < params.min_cluster_points as usize {
@@ -273,21 +293,44 @@ pub fn suggest_segments(
         let Some(plane) = best_plane(k, points, normals, &pool, params, cos_max, &mut rng)? else {
             break;
         };
-        let inliers = gather_inliers(&grid, points, normals, &colour, &pool, &plane, thr, cos_max, params, &state);
+        let inliers =
+            gather_inliers(&grid, points, normals, &colour, &pool, &plane, thr, cos_max, params, &state, &mut mark);
         let Some(refit) = refit_plane(points, &inliers) else {
             break;
         };
-        let inliers = gather_inliers(&grid, points, normals, &colour, &pool, &refit, thr, cos_max, params, &state);
+        let inliers =
+            gather_inliers(&grid, points, normals, &colour, &pool, &refit, thr, cos_max, params, &state, &mut mark);
         if inliers.len() < params.min_cluster_points as usize {
             break;
         }
         for &i in &inliers {
             state[i as usize] = 2;
         }
-        for c in connected_clusters(&grid, points, &colour, &inliers, &state, params) {
-            if c.len() >= params.min_cluster_points as usize {
-                clusters.push(c);
+        let plane_clusters_found = connected_clusters(&grid, points, &colour, &inliers, &state, params, &mut label);
+        for c in plane_clusters_found {
+            if c.len() < params.min_cluster_points as usize {
+                continue;
             }
+            let regions = match colour.rgb {
+                Some(rgb) if params.split_by_colour => {
+                    // `label` is all `u32::MAX` again once the clusters are out.
+                    super::regions::split_by_colour(
+                        grid.width,
+                        rgb,
+                        &c,
+                        params.min_cluster_points as usize,
+                        params.cluster_gap_px as usize,
+                        &mut label,
+                        &FaceGeometry { points, normals },
+                    )
+                }
+                _ => vec![c],
+            };
+            for r in regions {
+                clusters.push(r);
+                origin.push(plane_clusters);
+            }
+            plane_clusters += 1;
         }
         for &i in &inliers {
             state[i as usize] = 1;
@@ -295,12 +338,14 @@ pub fn suggest_segments(
     }
 
     if params.absorb_slab_m > 0.0 {
-        clusters = merge_coplanar_neighbours(&grid, points, &colour, clusters, params);
+        clusters = merge_coplanar_neighbours(&grid, points, &colour, clusters, &origin, params);
         absorb_leftovers(&grid, points, &colour, selection, &mut clusters, params);
     }
 
-    let mut out: Vec<Suggestion> =
-        clusters.into_iter().filter_map(|c| describe(&grid, points, normals, selection, &sel_stats, c)).collect();
+    let mut out: Vec<Suggestion> = clusters
+        .into_iter()
+        .filter_map(|c| describe(&grid, points, normals, selection, &sel_stats, c, &mut mark))
+        .collect();
     out.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.indices[0].cmp(&b.indices[0])));
     out.truncate(params.max_suggestions as usize);
     for (rank, s) in out.iter_mut().enumerate() {
@@ -426,8 +471,8 @@ fn gather_inliers(
     cos_max: f64,
     params: &SuggestParams,
     state: &[u8],
+    core: &mut [bool],
 ) -> Vec<u32> {
-    let mut core = vec![false; grid.len()];
     let mut near: Vec<u32> = Vec::new();
     let mut out = Vec::new();
     for &i in pool {
@@ -456,8 +501,46 @@ fn gather_inliers(
             }
         }
     }
+    // The scratch goes back all false.
+    for &i in &out {
+        core[i as usize] = false;
+    }
     out.sort_unstable();
     out
+}
+
+/// Mean |cos| between a region's window normals and its own plane above which it is a flat
+/// face: a curved part's shading band or a plate's thin edge strip stays below.
+pub const FACE_MIN_NORMAL_CONSISTENCY: f64 = 0.97;
+
+/// Two flat faces with normals this far apart across a concave seam are two parts.
+pub const FACE_MIN_TURN_RAD: f64 = 8.0 * std::f64::consts::PI / 180.0;
+
+/// [`super::regions::FaceTests`] on the frame's points and window normals.
+struct FaceGeometry<'a> {
+    points: &'a [Point3],
+    normals: &'a [Point3],
+}
+
+impl super::regions::FaceTests for FaceGeometry<'_> {
+    fn is_face(&self, region: &[u32]) -> bool {
+        let Some(plane) = refit_plane(self.points, region) else { return false };
+        let (mut sum, mut n) = (0.0, 0usize);
+        for &i in region {
+            let nr = &self.normals[i as usize];
+            if is_finite(nr) {
+                sum += normal_cos(nr, &plane);
+                n += 1;
+            }
+        }
+        n > 0 && sum / n as f64 >= FACE_MIN_NORMAL_CONSISTENCY
+    }
+
+    fn turned_apart(&self, a: &[u32], b: &[u32]) -> bool {
+        let (Some(pa), Some(pb)) = (refit_plane(self.points, a), refit_plane(self.points, b)) else { return false };
+        let (na, nb) = (pa.normal, pb.normal);
+        na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2] < FACE_MIN_TURN_RAD.cos() && !convex(self.points, &na, &nb, a, b)
+    }
 }
 
 /// Connected components of the current plane's inliers (`state == 2`) on the pixel grid.
@@ -468,8 +551,8 @@ fn connected_clusters(
     inliers: &[u32],
     state: &[u8],
     params: &SuggestParams,
+    label: &mut [u32],
 ) -> Vec<Vec<u32>> {
-    let mut label = vec![u32::MAX; grid.len()];
     let d2 = params.cluster_distance_m * params.cluster_distance_m;
     let r = params.cluster_gap_px as usize;
     let mut out = Vec::new();
@@ -485,16 +568,31 @@ fn connected_clusters(
         while let Some(i) = stack.pop() {
             members.push(i);
             let p = &points[i as usize];
+            let link = |j: u32| state[j as usize] == 2 && dist2(p, &points[j as usize]) <= d2 && colour.near(i, j);
+            // Inside a face every 4-neighbour links and the window adds nothing the
+            // neighbours do not reach; the window bridges gaps where one does not.
+            let n4 = grid.neighbours4(i);
+            if n4.iter().all(|j| j.is_some_and(link)) {
+                for j in n4.into_iter().flatten() {
+                    if label[j as usize] == u32::MAX {
+                        label[j as usize] = id;
+                        stack.push(j);
+                    }
+                }
+                continue;
+            }
             for j in grid.window(i, r) {
-                let ju = j as usize;
-                if state[ju] == 2 && label[ju] == u32::MAX && dist2(p, &points[ju]) <= d2 && colour.near(i, j) {
-                    label[ju] = id;
+                if label[j as usize] == u32::MAX && link(j) {
+                    label[j as usize] = id;
                     stack.push(j);
                 }
             }
         }
         members.sort_unstable();
         out.push(members);
+    }
+    for &i in inliers {
+        label[i as usize] = u32::MAX;
     }
     out
 }
@@ -543,14 +641,17 @@ impl<'a> Colour<'a> {
 /// faces of a box never qualify (their union leaves any thin slab), nor does an open flap
 /// with the box wall below it: they meet in a concave crease (after Stein et al.'s local
 /// convexity criterion, LCCP, CVPR 2014, concave seams separate parts) and differ in hue by
-/// 3 degrees.
+/// 3 degrees. Pieces that the colour split parted (`origin`, the plane cluster each came
+/// from) never merge again.
 fn merge_coplanar_neighbours(
     grid: &Grid,
     points: &[Point3],
     colour: &Colour,
     clusters: Vec<Vec<u32>>,
+    origin: &[u32],
     params: &SuggestParams,
 ) -> Vec<Vec<u32>> {
+    let mut origins: Vec<Vec<u32>> = origin.iter().map(|&o| vec![o]).collect();
     let mut owner = vec![u32::MAX; grid.len()];
     for (ci, c) in clusters.iter().enumerate() {
         for &i in c {
@@ -561,7 +662,8 @@ fn merge_coplanar_neighbours(
     let r = params.cluster_gap_px as usize;
     let mut pairs = std::collections::BTreeSet::new();
     for (ci, c) in clusters.iter().enumerate() {
-        for &i in c {
+        // Only the outline touches another cluster.
+        for &i in c.iter().filter(|&&i| on_outline(grid, &owner, i)) {
             for j in grid.window(i, r) {
                 let o = owner[j as usize];
                 if o != u32::MAX
@@ -592,6 +694,9 @@ fn merge_coplanar_neighbours(
         if ra == rb {
             continue;
         }
+        if origins[ra].iter().any(|o| origins[rb].contains(o)) {
+            continue;
+        }
         let joins = match seam(points, &members[ra], &members[rb]) {
             Seam::Flat | Seam::Convex => true,
             Seam::Concave => colour.same_material(&members[ra], &members[rb]),
@@ -608,6 +713,8 @@ fn merge_coplanar_neighbours(
             union.sort_unstable();
             members[ra] = union;
             members[rb] = Vec::new();
+            let taken = std::mem::take(&mut origins[rb]);
+            origins[ra].extend(taken);
             group[rb] = ra;
         }
     }
@@ -650,16 +757,24 @@ enum Seam {
     Concave,
 }
 
-/// With both normals towards the sensor, a seam is convex when
-/// `(n_a - n_b) . (c_a - c_b) > 0` for the centroids `c` (the sign is the same for any points
-/// of two half-planes meeting along a line).
+/// How two clusters meet: flat within 15 degrees, else by [`convex`].
 fn seam(points: &[Point3], a: &[u32], b: &[u32]) -> Seam {
     let (Some(pa), Some(pb)) = (refit_plane(points, a), refit_plane(points, b)) else { return Seam::Concave };
     let (na, nb) = (pa.normal, pb.normal);
     let cos = na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2];
     if cos >= 15f64.to_radians().cos() {
-        return Seam::Flat;
+        Seam::Flat
+    } else if convex(points, &na, &nb, a, b) {
+        Seam::Convex
+    } else {
+        Seam::Concave
     }
+}
+
+/// Whether clusters `a` and `b` with plane normals `na`, `nb` (towards the sensor) meet in
+/// a convex edge: `(n_a - n_b) . (c_a - c_b) > 0` for their centroids `c` (the sign is the
+/// same for any points of two half-planes meeting along a line).
+fn convex(points: &[Point3], na: &[f64; 3], nb: &[f64; 3], a: &[u32], b: &[u32]) -> bool {
     let centroid = |c: &[u32]| {
         let mut m = [0.0f64; 3];
         for &i in c {
@@ -670,7 +785,7 @@ fn seam(points: &[Point3], a: &[u32], b: &[u32]) -> Seam {
         m.map(|x| x / c.len() as f64)
     };
     let (ca, cb) = (centroid(a), centroid(b));
-    if (0..3).map(|k| (na[k] - nb[k]) * (ca[k] - cb[k])).sum::<f64>() > 0.0 { Seam::Convex } else { Seam::Concave }
+    (0..3).map(|k| (na[k] - nb[k]) * (ca[k] - cb[k])).sum::<f64>() > 0.0
 }
 
 /// Grows every cluster into the selected points that no cluster holds (curved or thin parts
@@ -702,7 +817,8 @@ fn absorb_leftovers(
     for ci in order {
         let Some(plane) = refit_plane(points, &clusters[ci]) else { continue };
         stack.clear();
-        stack.extend_from_slice(&clusters[ci]);
+        // Growth starts from the outline: inside, every neighbour is taken.
+        stack.extend(clusters[ci].iter().copied().filter(|&i| on_outline(grid, &owner, i)));
         let mut grown = Vec::new();
         while let Some(i) = stack.pop() {
             let p = &points[i as usize];
@@ -726,6 +842,13 @@ fn absorb_leftovers(
         c.extend(grown);
         c.sort_unstable();
     }
+}
+
+/// Whether pixel `i` has a 4-neighbour (or the image edge) that `owner` does not give to
+/// its own cluster.
+fn on_outline(grid: &Grid, owner: &[u32], i: u32) -> bool {
+    let o = owner[i as usize];
+    grid.neighbours4(i).iter().any(|j| j.is_none_or(|j| owner[j as usize] != o))
 }
 
 /// What the score needs of the selection: its border and its pixel centre and spread.
@@ -774,10 +897,10 @@ fn describe(
     selection: &Selection,
     stats: &SelectionStats,
     indices: Vec<u32>,
+    in_cluster: &mut [bool],
 ) -> Option<Suggestion> {
     let plane = refit_plane(points, &indices)?;
     let n = indices.len() as f64;
-    let mut in_cluster = vec![false; grid.len()];
     for &i in &indices {
         in_cluster[i as usize] = true;
     }
@@ -810,6 +933,9 @@ fn describe(
                 cut += 1;
             }
         }
+    }
+    for &i in &indices {
+        in_cluster[i as usize] = false;
     }
     let centroid_m = centroid.map(|c| c / n);
     let border_fraction = if outline == 0 { 0.0 } else { cut as f64 / outline as f64 };

@@ -24,6 +24,11 @@ pub struct RrtOptions {
     pub budget: Duration,
     /// Shortcut attempts after a path is found.
     pub shortcut_attempts: usize,
+    /// Each corner left after shortcutting is rounded with an arc that leaves it at most
+    /// this far along either segment (rad or m, joint space; 0 keeps sharp corners). The
+    /// time parameterisation takes a sharp corner almost at rest; an arc of radius `r` at
+    /// about `sqrt(acceleration * r)`.
+    pub blend_radius: f64,
     pub rng_seed: u64,
 }
 
@@ -34,6 +39,7 @@ impl Default for RrtOptions {
             max_iterations: 20_000,
             budget: Duration::from_secs(5),
             shortcut_attempts: 60,
+            blend_radius: 0.8,
             rng_seed: 0,
         }
     }
@@ -167,6 +173,7 @@ pub fn plan(
         stats.raw_waypoints = path.len();
         shortcut(checker, &mut path, options.shortcut_attempts, rng);
         stats.waypoints = path.len();
+        blend_corners(checker, &mut path, options.blend_radius);
         stats.validity_checks = checker.checks() - checks0;
         stats.planning_time_s = t0.elapsed().as_secs_f64();
         (path, stats)
@@ -230,6 +237,48 @@ pub fn plan(
         checker.checks() - checks0,
         t0.elapsed().as_secs_f64() * 1e3
     )))
+}
+
+/// Joint-space spacing of the points of a blended corner: one per control period or less at
+/// the arm's speeds, so the parameterisation's corner rule acts as a centripetal limit.
+const BLEND_SPACING: f64 = 0.01;
+
+/// Rounds the interior corners of `path` with quadratic Bezier arcs (control point the
+/// corner, ends at most `radius` along each segment and never past its middle, so arcs do
+/// not overlap), sampled every [`BLEND_SPACING`]. An arc that is not collision-free leaves
+/// its corner sharp; between arcs the path runs on the original, checked segments.
+pub fn blend_corners(checker: &CollisionChecker, path: &mut Vec<Vec<f64>>, radius: f64) {
+    if path.len() < 3 || radius.is_nan() || radius <= 0.0 {
+        return;
+    }
+    let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    let mut out = vec![path[0].clone()];
+    for i in 1..path.len() - 1 {
+        let (a, w, b) = (&path[i - 1], &path[i], &path[i + 1]);
+        let (la, lb) = (dist(a, w), dist(w, b));
+        let r = radius.min(0.5 * la).min(0.5 * lb);
+        if r < BLEND_SPACING {
+            out.push(w.clone());
+            continue;
+        }
+        let toward = |p: &[f64], l: f64| -> Vec<f64> { w.iter().zip(p).map(|(x, y)| x + (y - x) * r / l).collect() };
+        let (p1, p2) = (toward(a, la), toward(b, lb));
+        let n = ((2.0 * r / BLEND_SPACING).ceil() as usize).max(2);
+        let arc: Vec<Vec<f64>> = (0..=n)
+            .map(|k| {
+                let t = k as f64 / n as f64;
+                let (c0, c1, c2) = ((1.0 - t) * (1.0 - t), 2.0 * (1.0 - t) * t, t * t);
+                (0..w.len()).map(|j| c0 * p1[j] + c1 * w[j] + c2 * p2[j]).collect()
+            })
+            .collect();
+        if arc.windows(2).all(|s| checker.motion_valid(&s[0], &s[1])) {
+            out.extend(arc);
+        } else {
+            out.push(w.clone());
+        }
+    }
+    out.push(path[path.len() - 1].clone());
+    *path = out;
 }
 
 /// Random shortcutting: join two random waypoints directly where the segment is free, then

@@ -107,6 +107,37 @@ fn seeded_plans_to_pregrasps_are_collision_free_and_within_limits() {
     assert_eq!(solved, total, "solved {solved}/{total}");
 }
 
+/// Rounded corners (the default) against the same paths left sharp: never slower, and
+/// faster over the pre-grasp plans, because the arm no longer stops at each corner. (The
+/// test above checks the rounded paths for contact.)
+#[test]
+fn rounded_corners_make_the_same_plans_faster() {
+    let bb = common::busybox::BusyBox::render(None, 7);
+    let mut planner = Planner::pr2_right_arm(0.3).unwrap();
+    let (queries, _) = common::busybox::pregrasp_queries(&bb, &mut planner);
+    let home = planner.config.home.clone();
+    let (mut rounded_s, mut sharp_s, mut corners) = (0.0, 0.0, 0);
+    for q in &queries {
+        planner.set_world(q.world.clone());
+        let opts = RrtOptions { rng_seed: 1, budget: std::time::Duration::from_secs(20), ..RrtOptions::default() };
+        let sharp_opts = RrtOptions { blend_radius: 0.0, ..opts.clone() };
+        let (Ok(rounded), Ok(sharp)) = (
+            planner.plan_to_configuration(&home, &q.goal, &opts, 1.0),
+            planner.plan_to_configuration(&home, &q.goal, &sharp_opts, 1.0),
+        ) else {
+            continue;
+        };
+        let (a, b) = (rounded.trajectory.duration_s(), sharp.trajectory.duration_s());
+        println!("{}: {} corners, {b:.2} s sharp, {a:.2} s rounded", q.mechanism, sharp.waypoints.len() - 2);
+        assert!(a <= b + 1e-6, "{}: rounded {a:.2} s > sharp {b:.2} s", q.mechanism);
+        assert_eq!(rounded.waypoints.first(), sharp.waypoints.first());
+        assert_eq!(rounded.waypoints.last(), sharp.waypoints.last());
+        (rounded_s, sharp_s, corners) = (rounded_s + a, sharp_s + b, corners + sharp.waypoints.len() - 2);
+    }
+    assert!(corners > 0, "no plan had a corner to round");
+    assert!(rounded_s < 0.9 * sharp_s, "rounded {rounded_s:.2} s against sharp {sharp_s:.2} s");
+}
+
 #[test]
 fn invalid_goals_are_rejected_not_clipped() {
     let planner = Planner::pr2_right_arm(0.15).unwrap();

@@ -93,6 +93,15 @@ impl SessionApi {
             Command::Execute => self.execute().await?,
             Command::Jog { .. } if self.robot.is_none() => self.no_planner(command)?,
             Command::Jog { joint, delta, holding_at_m } => self.jog(*joint, *delta, *holding_at_m).await?,
+            // The command answers when the arm is home (or the stow ended otherwise); the
+            // world model says how it went.
+            Command::StowArm => {
+                let (success, reason) = match self.stow().await {
+                    Ok(reason) => (true, reason),
+                    Err(e) => (false, e.to_string()),
+                };
+                self.session.update(&Update::Stowed { success, reason })?;
+            }
             Command::Pause => {
                 if let Some(r) = &self.robot {
                     r.pause().await?;
@@ -108,6 +117,7 @@ impl SessionApi {
                     return Err(e);
                 }
             }
+            // A stow is stopped the same way: its command then reports the end.
             Command::Cancel => {
                 if let Some(r) = &self.robot {
                     r.cancel().await?;
@@ -455,6 +465,7 @@ fn decode_action(action: Option<Action>) -> Result<Command, ServiceError> {
             delta: j.delta,
             holding_at_m: j.holding_at_in_base.map(|v| [v.x, v.y, v.z]),
         },
+        Action::StowArm(_) => Command::StowArm,
     })
 }
 
@@ -579,6 +590,7 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
             .iter()
             .map(|e| pb::EventRecord { version: e.version, time_ms: e.time_ms, text: e.text.clone() })
             .collect(),
+        stowing: s.stowing,
     }
 }
 

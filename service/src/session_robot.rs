@@ -41,6 +41,12 @@ const HANDLE_ASPECT: f64 = 2.0;
 /// Grasp candidates asked of the planner, and how many the robot tries to reach.
 const MAX_GRASPS: u32 = 60;
 const MAX_GRASP_TRIES: usize = 16;
+/// RRT-Connect extensions of one grasp's approach plan.
+const APPROACH_RRT_ITERATIONS: u32 = 4000;
+/// The robot's pick stops after this many candidates in a row that reach no more than
+/// [`GRASP_GAIN`] beyond the best so far.
+const GRASP_TRIES_WITHOUT_GAIN: usize = 5;
+const GRASP_GAIN: f64 = 0.02;
 /// A candidate's rank: quality minus this per metre from the affordance's grasp point
 /// (the supervisor's grasp point steers the robot's pick).
 const GRASP_DISTANCE_PENALTY_PER_M: f64 = 4.0;
@@ -402,7 +408,9 @@ impl SessionApi {
         let seg: Vec<[f32; 3]> = segment.iter().map(wire_point).collect();
         Ok(pb::CollisionScene {
             cloud: Some(encode_points(points.len() as u32, 1, &points, BASE_FRAME_ID, Some(frame.timestamp))),
-            segment: Some(encode_points(seg.len() as u32, 1, &seg, BASE_FRAME_ID, Some(frame.timestamp))),
+            // Nothing the fingers may touch (a stow): everything is an obstacle.
+            segment: (!seg.is_empty())
+                .then(|| encode_points(seg.len() as u32, 1, &seg, BASE_FRAME_ID, Some(frame.timestamp))),
             table: None,
         })
     }
@@ -480,6 +488,9 @@ impl SessionApi {
             seed: 1 + index as u64,
             planning_time_s: PLANNING_TIME_S,
             velocity_scale: APPROACH_VELOCITY_SCALE,
+            // A feasible approach connects in a few hundred extensions; a candidate whose
+            // pre-grasp is boxed in would spend the whole default search (about 4 s) failing.
+            max_iterations: APPROACH_RRT_ITERATIONS,
         };
         let r = robot.client().plan(req).await.map_err(status_to_error)?.into_inner();
         Ok(planned(r.plan_id, r.trajectory.as_ref()))
@@ -511,10 +522,18 @@ impl SessionApi {
         // and whose motion reaches the whole goal wins; failing that, the one that gets furthest.
         let mut last = None;
         let mut best: Option<(usize, Planned, f64)> = None;
+        let mut without_gain = 0;
         for &(i, _) in order.iter().take(MAX_GRASP_TRIES) {
+            // Past the best few, candidates rarely beat the best one: when several in a row
+            // have not, the robot takes it (each try plans an approach, about a second).
+            if best.is_some() && without_gain >= GRASP_TRIES_WITHOUT_GAIN {
+                break;
+            }
+            let t0 = std::time::Instant::now();
             let approach = match self.plan_approach(i).await {
                 Ok(p) => p,
                 Err(e) => {
+                    tracing::debug!(grasp = i, error = %e, elapsed_s = t0.elapsed().as_secs_f64(), "grasp approach failed");
                     last = Some(e);
                     continue;
                 }
@@ -526,8 +545,12 @@ impl SessionApi {
                     continue;
                 }
             };
-            if best.as_ref().is_none_or(|b| fraction > b.2) {
+            tracing::debug!(grasp = i, fraction, "grasp tried");
+            if best.as_ref().is_none_or(|b| fraction > b.2 + GRASP_GAIN) {
                 best = Some((i, approach, fraction));
+                without_gain = 0;
+            } else {
+                without_gain += 1;
             }
             if fraction >= 1.0 {
                 break;
@@ -683,6 +706,51 @@ impl SessionApi {
         };
         robot.lock().teleop_held = held.as_ref().map(|h| h.name.clone());
         held
+    }
+
+    /// The arm to its rest configuration (the planner's home): whatever the planner still
+    /// holds stops, then a collision-free plan from the live cloud, followed to its end. A
+    /// heartbeat stop ends the stow (cancelled, not held for a Resume). Answers how it went.
+    pub(crate) async fn stow(&self) -> Result<String, ServiceError> {
+        let robot = self.robot()?.clone();
+        robot.stop_all().await?;
+        robot.forget_plans();
+        let home = robot.client().get_robot(pb::GetRobotRequest {}).await.map_err(status_to_error)?.into_inner();
+        let scene = self.scene_in_base(&[]).await?;
+        let req = pb::PlanRequest {
+            start_positions: Vec::new(),
+            goal: Some(pb::plan_request::Goal::Joints(pb::JointGoal { joint_positions: home.home_positions })),
+            scene: Some(scene),
+            seed: 1,
+            planning_time_s: PLANNING_TIME_S,
+            velocity_scale: APPROACH_VELOCITY_SCALE,
+            max_iterations: 0,
+        };
+        let r = robot.client().plan(req).await.map_err(status_to_error)?.into_inner();
+        let plan = planned(r.plan_id, r.trajectory.as_ref());
+        let mut stream = robot
+            .client()
+            .execute(pb::ExecuteRequest { plan_id: plan.plan_id })
+            .await
+            .map_err(status_to_error)?
+            .into_inner();
+        loop {
+            let msg = match stream.next().await {
+                Some(Ok(m)) => m,
+                Some(Err(s)) => return Err(ServiceError::Task(format!("execution stream failed: {}", s.message()))),
+                None => return Err(ServiceError::Task("execution stream ended early".into())),
+            };
+            match ExecutionState::try_from(msg.state).unwrap_or(ExecutionState::Unspecified) {
+                ExecutionState::Succeeded => return Ok(format!("{:.1} s to the rest configuration", plan.duration_s)),
+                ExecutionState::Canceled => return Err(ServiceError::Task("cancelled".into())),
+                ExecutionState::Aborted => return Err(ServiceError::Task(format!("aborted: {}", msg.message))),
+                ExecutionState::StoppingHeartbeat | ExecutionState::StoppedHeartbeat => {
+                    robot.cancel().await?;
+                    return Err(ServiceError::Task(format!("stopped: {}", msg.message)));
+                }
+                _ => {}
+            }
+        }
     }
 
     /// Starts the previewed plan: approach, the motion with the part, retreat. Returns at

@@ -292,6 +292,9 @@ pub struct WorldState {
     pub estimate: Option<EstimateSummary>,
     /// Last events, oldest first (at most [`MAX_EVENTS`]).
     pub events: VecDeque<EventRecord>,
+    /// The arm is on its way to its rest configuration ([`Command::StowArm`]).
+    #[serde(default)]
+    pub stowing: bool,
 }
 
 /// Events kept in [`WorldState::events`].
@@ -353,12 +356,18 @@ pub enum Command {
         delta: f64,
         holding_at_m: Option<[f64; 3]>,
     },
+    /// Move the arm to its rest configuration on a collision-free path (between tasks, or
+    /// to clear the view); Cancel stops it. Not while a plan is prepared or under way.
+    StowArm,
 }
 
 impl Command {
     /// Commands that make the robot move.
     pub fn is_motion(&self) -> bool {
-        matches!(self, Command::Execute | Command::Resume | Command::ConfirmResume | Command::Jog { .. })
+        matches!(
+            self,
+            Command::Execute | Command::Resume | Command::ConfirmResume | Command::Jog { .. } | Command::StowArm
+        )
     }
 
     fn name(&self) -> &'static str {
@@ -386,6 +395,7 @@ impl Command {
             Command::ConfirmResume => "confirm_resume",
             Command::NewTask => "new_task",
             Command::Jog { .. } => "jog_joint",
+            Command::StowArm => "stow_arm",
         }
     }
 }
@@ -420,6 +430,11 @@ pub enum Update {
     /// The robot stopped by itself mid-motion (e.g. the supervisor's heartbeat went
     /// stale); the task pauses until the supervisor resumes or cancels.
     Halted(String),
+    /// The stow the supervisor asked for ended.
+    Stowed {
+        success: bool,
+        reason: String,
+    },
     /// After a restart the task's selection was made again on a fresh frame.
     Rebound {
         frame_id: u64,
@@ -498,8 +513,15 @@ impl WorldModel {
     }
 
     /// After a restart replayed the journal: a task that was moving is interrupted, the
-    /// robot being stopped. Returns the change when there was one.
+    /// robot being stopped, and so is a stow. Returns the change when there was one.
     pub fn interrupt_after_restart(&mut self, time_ms: u64) -> Option<Change> {
+        if self.state.stowing {
+            // The stow's motion stopped with the old process's heartbeats.
+            // (Never with a task moving: a stow waits for no plan.)
+            self.state.stowing = false;
+            self.commit("service restarted: the stow was stopped".into(), time_ms);
+            return Some(self.last_change());
+        }
         if matches!(self.state.phase, Phase::Executing | Phase::Paused) {
             self.state.phase = Phase::Interrupted;
             self.commit("service restarted: the robot is stopped; confirm to go on".into(), time_ms);
@@ -577,6 +599,21 @@ impl WorldModel {
     fn transition(&mut self, client: &str, command: &Command) -> Result<String, SessionError> {
         let phase = self.state.phase;
         let level = self.state.autonomy;
+        if self.state.stowing
+            && matches!(
+                command,
+                Command::PlanGrasps
+                    | Command::ChooseGrasp(_)
+                    | Command::Preview
+                    | Command::Execute
+                    | Command::Resume
+                    | Command::ConfirmResume
+                    | Command::Jog { .. }
+                    | Command::StowArm
+            )
+        {
+            return Err(self.precondition(command, "the arm is stowing: wait for it or cancel"));
+        }
         let event = match command {
             Command::TakeControl => format!("{client} took control"),
             Command::ReleaseControl => {
@@ -808,6 +845,8 @@ impl WorldModel {
                 self.state.phase = Phase::Executing;
                 "resumed".to_string()
             }
+            // A stow is stopped, the task left as it is.
+            Command::Cancel if self.state.stowing => "stow cancelled".to_string(),
             Command::Cancel => {
                 self.require(command, !phase.is_terminal() && phase != Phase::Idle, "there is no task to cancel")?;
                 self.state.phase = Phase::Cancelled;
@@ -854,6 +893,18 @@ impl WorldModel {
                     return Err(SessionError::invalid("jog_joint.holding_at_in_base", "must be finite"));
                 }
                 format!("jog joint {joint} by {delta:+.3}{}", if holding_at_m.is_some() { " holding" } else { "" })
+            }
+            Command::StowArm => {
+                self.require(
+                    command,
+                    !matches!(
+                        phase,
+                        Phase::GraspChosen | Phase::Previewed | Phase::Executing | Phase::Paused | Phase::Interrupted
+                    ),
+                    "a plan is prepared or under way: cancel it (or start a new task) first",
+                )?;
+                self.state.stowing = true;
+                "stowing the arm".to_string()
             }
         };
         Ok(event)
@@ -1015,6 +1066,13 @@ impl WorldModel {
                 format!("execution {}: {reason}", if *success { "succeeded" } else { "failed" })
             }
             Update::Fault(reason) => format!("fault: {reason}"),
+            Update::Stowed { success, reason } => {
+                if !self.state.stowing {
+                    return Err(stale("the end of a stow"));
+                }
+                self.state.stowing = false;
+                if *success { format!("arm stowed: {reason}") } else { format!("stow failed: {reason}") }
+            }
             Update::Rebound { frame_id, selection_id } => {
                 if matches!(phase, Phase::Executing | Phase::Paused) {
                     return Err(stale("a new frame for the selection"));
@@ -1036,7 +1094,7 @@ impl WorldModel {
     /// What the robot should do next on its own at the current autonomy level, if anything.
     pub fn next_automatic_step(&self) -> Option<AutoStep> {
         let s = &self.state;
-        match (s.autonomy, s.phase) {
+        let step = match (s.autonomy, s.phase) {
             (AutonomyLevel::Manual, _) => None,
             // Suggest: only what produces proposals; the supervisor picks each.
             (AutonomyLevel::Suggest, Phase::SegmentAccepted) => Some(AutoStep::Fit),
@@ -1051,7 +1109,12 @@ impl WorldModel {
             (_, Phase::GraspChosen) => Some(AutoStep::Preview),
             (AutonomyLevel::Supervised, Phase::Previewed) => Some(AutoStep::Execute),
             _ => None,
-        }
+        };
+        // Grasps and plans start from where the arm will be once stowed.
+        step.filter(|st| {
+            !(s.stowing
+                && matches!(st, AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute))
+        })
     }
 }
 

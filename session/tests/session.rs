@@ -306,6 +306,53 @@ fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
     assert_eq!(s.snapshot().events.back().map(|e| e.text.as_str()), Some("grasps requested"));
 }
 
+#[test]
+fn stowing_the_arm_waits_for_no_plan_holds_planning_back_and_cancel_stops_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("journal.jsonl");
+    let (s, _) = Session::with_journal(&path).unwrap();
+    let mut sup = Sup { s: s.clone(), client: "alice", n: 0 };
+    assert!(matches!(s.command("bob", "b1", &Command::StowArm), Err(SessionError::PermissionDenied(_))));
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+    s.update(&suggestions()).unwrap();
+    run_robot(&s);
+    assert_eq!(phase(&s), Phase::Previewed);
+    // The plan starts where the arm is: no stow under it.
+    assert!(matches!(sup.cmd(Command::StowArm), Err(SessionError::FailedPrecondition { .. })));
+    sup.cmd(Command::Cancel).unwrap();
+    sup.cmd(Command::StowArm).unwrap();
+    assert!(s.snapshot().stowing);
+    // Nothing plans or moves meanwhile, and the robot takes no step of its own.
+    assert!(matches!(sup.cmd(Command::StowArm), Err(SessionError::FailedPrecondition { .. })));
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    s.update(&Update::Selection { frame_id: 8, selection_id: 2, points: 9000 }).unwrap();
+    s.update(&suggestions()).unwrap();
+    s.auto_step(AutoStep::AcceptSegment).unwrap();
+    s.update(&fitted()).unwrap();
+    assert_eq!(phase(&s), Phase::AffordanceSet);
+    assert_eq!(s.next_automatic_step(), None, "grasps wait for the arm to be stowed");
+    assert!(matches!(sup.cmd(Command::PlanGrasps), Err(SessionError::FailedPrecondition { .. })));
+    // Cancel stops the stow and leaves the task where it was.
+    sup.cmd(Command::Cancel).unwrap();
+    assert_eq!(phase(&s), Phase::AffordanceSet);
+    assert_eq!(s.snapshot().events.back().map(|e| e.text.as_str()), Some("stow cancelled"));
+    s.update(&Update::Stowed { success: false, reason: "cancelled".into() }).unwrap();
+    assert!(!s.snapshot().stowing);
+    assert!(s.update(&Update::Stowed { success: true, reason: "late".into() }).is_err(), "no stow under way");
+    assert_eq!(s.next_automatic_step(), Some(AutoStep::PlanGrasps));
+    // A restart mid-stow: the old process's heartbeats stopped the arm, and nothing says it
+    // still stows.
+    sup.cmd(Command::StowArm).unwrap();
+    drop(s);
+    drop(sup);
+    let (s, _) = Session::with_journal(&path).unwrap();
+    assert!(!s.snapshot().stowing);
+    assert_eq!(s.snapshot().phase, Phase::AffordanceSet);
+}
+
 #[tokio::test]
 async fn two_watchers_see_the_same_versions_and_a_slow_one_gets_a_snapshot() {
     let s = Session::in_memory();
@@ -377,6 +424,7 @@ fn any_command() -> impl Strategy<Value = Command> {
         Just(Command::Cancel),
         Just(Command::ConfirmResume),
         Just(Command::NewTask),
+        Just(Command::StowArm),
     ]
 }
 
@@ -390,6 +438,7 @@ fn any_update() -> impl Strategy<Value = Update> {
         Just(plan()),
         Just(Update::Progress(Progress { fraction: 0.5, time_s: 1.0 })),
         Just(Update::Finished { success: true, reason: "done".into() }),
+        Just(Update::Stowed { success: true, reason: "home".into() }),
     ]
 }
 
@@ -425,6 +474,11 @@ proptest! {
         let got = again.snapshot();
         if matches!(want.phase, Phase::Executing | Phase::Paused) {
             prop_assert_eq!(got.phase, Phase::Interrupted);
+        } else if want.stowing {
+            // The stow stopped with the process; the rest is as it was.
+            prop_assert!(!got.stowing);
+            prop_assert_eq!(got.phase, want.phase);
+            prop_assert_eq!(got.version, want.version + 1);
         } else {
             prop_assert_eq!(&got.events, &want.events);
             prop_assert_eq!(got.as_ref(), want.as_ref());

@@ -35,7 +35,7 @@ fn assert_success(r: &TaskReport, max_commands: Option<u32>) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "flaky (issue 6 open): about 1 run in 11 fails to find a reachable grasp; run with --ignored"]
+#[ignore = "flaky (issue 6 open): the valve's grasps are now and then all out of the arm's kinematic reach; run with --ignored"]
 async fn every_task_succeeds_at_the_approve_and_manual_levels() {
     let _serial = SERIAL.lock().await;
     let stack = stack(None).await;
@@ -49,6 +49,12 @@ async fn every_task_succeeds_at_the_approve_and_manual_levels() {
             println!("{}", r.json());
             reports.push(r);
             sup.reset(task.mechanism, start).await.unwrap();
+            // Each run starts from the arm's rest configuration (the teleoperated baseline
+            // after the last starts where the arm is: from the tuck it takes twice the steps).
+            if !(mode == Mode::Manual && task.key == TASKS[TASKS.len() - 1].key) {
+                let stowed = sup.stow_arm().await.unwrap();
+                assert!(stowed.starts_with("arm stowed"), "{stowed}");
+            }
         }
     }
     // The baseline: the lever by joint-by-joint teleoperation.

@@ -65,33 +65,48 @@ pub struct Task {
     /// start values): the part's visible point nearest this is his click. `None`: wherever
     /// the robot proposes.
     pub grasp_hint_m: Option<[f64; 3]>,
+    /// Whether, at the approve level, he drags the robot's grasp point to his hint; else he
+    /// keeps the robot's (the valve: the robot's point on the rim's top reaches grasps
+    /// reliably where his, lower on the right, often reaches none).
+    pub approve_moves_grasp: bool,
 }
 
 /// The thesis's three tasks, then the valve and the drawer.
 pub const TASKS: [Task; 5] = [
     // The flap by its right edge, half way to the hinge; the valve's rim on the right,
-    // where the right hand meets it; the drawer by its handle; the soda box from above.
+    // where the right hand meets it (at the approve level he keeps the robot's point on the
+    // rim's top); the drawer by its handle; the soda box from above.
     Task {
         key: "flap",
         title: "open the box flap",
         mechanism: "box_flap",
         goal: 0.5,
         grasp_hint_m: Some([0.535, -0.539, 0.912]),
+        approve_moves_grasp: true,
     },
-    Task { key: "lever", title: "push the lever", mechanism: "lever", goal: -0.4, grasp_hint_m: None },
+    Task {
+        key: "lever",
+        title: "push the lever",
+        mechanism: "lever",
+        goal: -0.4,
+        grasp_hint_m: None,
+        approve_moves_grasp: false,
+    },
     Task {
         key: "soda",
         title: "lift the soda box",
         mechanism: "soda_box",
         goal: 0.08,
         grasp_hint_m: Some([0.548, -0.2, 0.849]),
+        approve_moves_grasp: true,
     },
     Task {
         key: "valve",
         title: "turn the valve wheel",
         mechanism: "valve",
         goal: 1.0,
-        grasp_hint_m: Some([0.805, 0.052, 1.119]),
+        grasp_hint_m: Some([0.765, 0.052, 1.119]),
+        approve_moves_grasp: false,
     },
     Task {
         key: "drawer",
@@ -99,6 +114,7 @@ pub const TASKS: [Task; 5] = [
         mechanism: "drawer",
         goal: 0.08,
         grasp_hint_m: Some([0.714, -0.2, 0.952]),
+        approve_moves_grasp: true,
     },
 ];
 
@@ -679,7 +695,7 @@ impl Supervisor {
         // Grasp point and direction: he drags the grasp point where he wants the hand and
         // flips the force if it points the wrong way (one adjustment for both).
         let proposed = Point3::from(v3(a.grasp_point_in_base.as_ref()));
-        let grasp = match task.grasp_hint_m {
+        let grasp = match task.grasp_hint_m.filter(|_| task.approve_moves_grasp) {
             Some(h) => nearest_part_point(view, &truth.target_labels, &Point3::from(h)).unwrap_or(proposed),
             None => proposed,
         };
@@ -887,6 +903,19 @@ impl Supervisor {
         Ok((affordance, grasp))
     }
 
+    /// Moves the arm to its rest configuration (between runs, so each starts from the same
+    /// pose), dropping a prepared plan first. Not counted: it belongs to no task. Answers
+    /// the world model's word on how it went; a stow that failed is no error here.
+    pub async fn stow_arm(&mut self) -> anyhow::Result<String> {
+        let phase = self.world().map(|w| w.phase).unwrap_or_default();
+        if [pb::TaskPhase::GraspChosen, pb::TaskPhase::Previewed].map(|p| p as i32).contains(&phase) {
+            self.act(Action::NewTask(pb::Empty {}), false).await?;
+        }
+        let s = self.act(Action::StowArm(pb::Empty {}), false).await?;
+        anyhow::ensure!(!s.stowing, "the stow command answered while the arm still stows");
+        Ok(s.events.iter().rev().find(|e| e.text.contains("stow")).map(|e| e.text.clone()).unwrap_or_default())
+    }
+
     /// Puts a mechanism back to a value (between runs).
     pub async fn reset(&mut self, mechanism: &str, value: f64) -> anyhow::Result<()> {
         self.sim
@@ -1009,8 +1038,8 @@ fn part_centre(view: &View, labels: &[u16]) -> Option<Point3<f64>> {
     pts.into_iter().min_by(|a, b| (a.coords - mean).norm().total_cmp(&(b.coords - mean).norm()))
 }
 
-/// Runs the tasks in both modes, resetting each mechanism after each run; prints one
-/// JSON line per run and a table.
+/// Runs the tasks in both modes, resetting each mechanism and stowing the arm after each
+/// run; prints one JSON line per run and a table.
 pub async fn run_all(channel: Channel, tasks: &[Task], modes: &[Mode]) -> anyhow::Result<Vec<TaskReport>> {
     let mut sup = Supervisor::connect(channel, "scripted-supervisor").await?;
     sup.take_control().await?;
@@ -1024,6 +1053,9 @@ pub async fn run_all(channel: Channel, tasks: &[Task], modes: &[Mode]) -> anyhow
             println!("{}", r.json());
             reports.push(r);
             sup.reset(task.mechanism, start).await?;
+            let t0 = std::time::Instant::now();
+            let stowed = sup.stow_arm().await?;
+            eprintln!("  {stowed} ({:.1} s wall)", t0.elapsed().as_secs_f64());
         }
     }
     sup.release().await?;

@@ -43,6 +43,7 @@ const SIMPLE: Record<string, Action> = {
   cancel: { case: "cancel", value: empty() },
   confirm_resume: { case: "confirmResume", value: empty() },
   new_task: { case: "newTask", value: empty() },
+  stow_arm: { case: "stowArm", value: empty() },
 };
 
 export function simple(name: keyof typeof SIMPLE | string): Action {
@@ -84,7 +85,19 @@ function allowed(cmd: string, s: WorldState): boolean {
     case "resume":
       return p === TaskPhase.PAUSED;
     case "cancel":
-      return !isTerminal(p) && p !== TaskPhase.IDLE;
+      return s.stowing || (!isTerminal(p) && p !== TaskPhase.IDLE);
+    case "stow_arm":
+      // The session's rule: no plan prepared or under way, and not stowing already.
+      return (
+        !s.stowing &&
+        ![
+          TaskPhase.GRASP_CHOSEN,
+          TaskPhase.PREVIEWED,
+          TaskPhase.EXECUTING,
+          TaskPhase.PAUSED,
+          TaskPhase.INTERRUPTED,
+        ].includes(p)
+      );
     case "new_task":
       return p !== TaskPhase.EXECUTING;
     case "confirm_resume":
@@ -253,7 +266,7 @@ export class Panels {
     body.inControl = String(this.inControl);
     body.controller = s.controller;
     $("version").textContent = String(s.version);
-    $("phase").textContent = phaseName(s.phase);
+    $("phase").textContent = phaseName(s.phase) + (s.stowing ? " · stowing the arm" : "");
     const sel = $<HTMLSelectElement>("autonomy");
     if (document.activeElement !== sel) sel.value = String(s.autonomy);
 

@@ -172,7 +172,17 @@ impl PlannerApi {
                 format!("{} but the last PlanGrasps gave {} grasps", g.index, grasps.len()),
             ));
         }
-        let rrt = RrtOptions { budget: Duration::from_secs_f64(budget_s), rng_seed: req.seed, ..RrtOptions::default() };
+        let max_iterations = match req.max_iterations {
+            0 => RrtOptions::default().max_iterations,
+            n @ 1..=100_000 => n as usize,
+            n => return Err(PlannerError::invalid("max_iterations", format!("{n} not in 1..=100000"))),
+        };
+        let rrt = RrtOptions {
+            budget: Duration::from_secs_f64(budget_s),
+            max_iterations,
+            rng_seed: req.seed,
+            ..RrtOptions::default()
+        };
         // Bounded by attempts (and a generous time cap): a loaded machine gets the same answer.
         let ik = IkOptions {
             budget: Some(Duration::from_secs(2)),

@@ -385,7 +385,7 @@ impl BusyBoxParams {
         // at full stretch). It stands off the panel on a long stem instead, hanging over the
         // soda box: high enough to clear the box lifted to its (now lower) limit.
         p.soda_box.joint.upper = 0.12;
-        p.valve.stem_length_m = 0.29;
+        p.valve.stem_length_m = 0.33;
         p.valve.height_m = 0.38;
         p.platform.back_panel_height_m = 0.6;
         // Rearranged so every task's part lies within the right arm's reach. Front row: the

@@ -82,6 +82,15 @@ impl Sup {
         self.n += 1;
         self.s.command(self.client, &format!("{}-{}", self.client, self.n), &c)
     }
+
+    /// One rectangle, its selection and suggestions, then whatever the robot does by itself
+    /// at the current level.
+    fn select_and_let_the_robot_work(&mut self) {
+        self.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+        self.s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+        self.s.update(&suggestions()).unwrap();
+        run_robot(&self.s);
+    }
 }
 
 fn phase(s: &Session) -> Phase {
@@ -119,11 +128,8 @@ fn approve_level_prepares_everything_and_executes_on_approval() {
     let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
     sup.cmd(Command::TakeControl).unwrap();
     sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    sup.select_and_let_the_robot_work();
     let s = sup.s.clone();
-    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
-    s.update(&suggestions()).unwrap();
-    run_robot(&s);
     let st = s.snapshot();
     assert_eq!(st.phase, Phase::Previewed, "approve waits for the supervisor: {:?}", st.events.back());
     assert_eq!(st.segment_points, Some(5000));
@@ -169,10 +175,7 @@ fn supervised_level_goes_ahead_and_can_be_paused_and_switched_mid_execution() {
     let s = sup.s.clone();
     sup.cmd(Command::TakeControl).unwrap();
     sup.cmd(Command::SetAutonomy(AutonomyLevel::Supervised)).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
-    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
-    s.update(&suggestions()).unwrap();
-    run_robot(&s);
+    sup.select_and_let_the_robot_work();
     assert_eq!(phase(&s), Phase::Executing, "supervised executes without approval");
     sup.cmd(Command::SetAutonomy(AutonomyLevel::Manual)).unwrap();
     sup.cmd(Command::Pause).unwrap();
@@ -268,10 +271,7 @@ fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
         let mut sup = Sup { s: s.clone(), client: "alice", n: 0 };
         sup.cmd(Command::TakeControl).unwrap();
         sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
-        sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
-        s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
-        s.update(&suggestions()).unwrap();
-        run_robot(&s);
+        sup.select_and_let_the_robot_work();
         sup.cmd(Command::Execute).unwrap();
         s.update(&Update::Progress(Progress { fraction: 0.3, time_s: 1.0 })).unwrap();
         s.snapshot()
@@ -315,10 +315,7 @@ fn stowing_the_arm_waits_for_no_plan_holds_planning_back_and_cancel_stops_it() {
     assert!(matches!(s.command("bob", "b1", &Command::StowArm), Err(SessionError::PermissionDenied(_))));
     sup.cmd(Command::TakeControl).unwrap();
     sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
-    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
-    s.update(&suggestions()).unwrap();
-    run_robot(&s);
+    sup.select_and_let_the_robot_work();
     assert_eq!(phase(&s), Phase::Previewed);
     // The plan starts where the arm is: no stow under it.
     assert!(matches!(sup.cmd(Command::StowArm), Err(SessionError::FailedPrecondition { .. })));

@@ -704,6 +704,8 @@ fn invalid_parameters_are_named() {
     assert_eq!(fit_joint_models(&[], &segment, &params).expect_err("p").parameter(), "max_diameter_fraction");
     let params = ModelFitParams { prismatic_prior: 2.0, ..ModelFitParams::default() };
     assert_eq!(fit_joint_models(&[], &segment, &params).expect_err("p").parameter(), "prismatic_prior");
+    let params = ModelFitParams { plane_tilt_tolerance_rad: -0.1, ..ModelFitParams::default() };
+    assert_eq!(fit_joint_models(&[], &segment, &params).expect_err("p").parameter(), "plane_tilt_tolerance_rad");
     let bad_segment = SegmentInfo { diameter_m: f64::NAN, ..segment.clone() };
     let err = fit_joint_models(&[], &bad_segment, &ModelFitParams::default()).expect_err("segment");
     assert_eq!(err.parameter(), "segment.diameter_m");
@@ -731,4 +733,68 @@ proptest::proptest! {
             proptest::prop_assert!((fit.center_m - center).norm() < 1e-7 * (1.0 + radius), "{}", name);
         }
     }
+}
+
+/// A valve's rim as the session sees it: the segment holds the rim's surface all round, but
+/// the outline's edges survive only as a short arc on the far side, leaning 4 degrees out of
+/// the wheel's plane (an outline traced over a round tube seen from above) and shifted 8 mm.
+/// The circle is fitted in the segment's plane, its centre is taken from the rim's surface,
+/// and the grasp goes on the rim where it is nearest the camera, not on the arc.
+#[test]
+fn a_leaning_short_rim_outline_is_fitted_in_the_wheel_plane_and_grasped_nearest_the_camera() {
+    let mut rng = synthetic::rng(64);
+    let truth = ArcSpec {
+        center_m: Vector3::new(0.0, 0.2, 1.0),
+        axis: -Vector3::z(),
+        radius_m: 0.12,
+        start_rad: 0.0,
+        span_rad: TAU,
+    };
+    // The rim's seen surface: an annulus 2 cm wide all round, 1 mm noise.
+    let [e0, e1] = truth.basis();
+    let noise = rand_distr::Normal::new(0.0, 0.001).expect("normal");
+    let ring: Vec<Vector3<f64>> = (0..3000)
+        .map(|_| {
+            let a: f64 = rng.random_range(0.0..TAU);
+            let r: f64 = rng.random_range(0.11..0.13);
+            let jitter = Vector3::from_fn(|_, _| rand_distr::Distribution::sample(&noise, &mut rng));
+            truth.center_m + r * (a.cos() * e0 + a.sin() * e1) + jitter
+        })
+        .collect();
+    // The outline: 80 degrees of the far side (+y), on a circle 4 degrees out of the plane
+    // and 8 mm off the centre.
+    let tilt = 4_f64.to_radians();
+    let far = e1.dot(&Vector3::y()).atan2(e0.dot(&Vector3::y()));
+    let outline = ArcSpec {
+        center_m: truth.center_m + Vector3::new(0.0, 0.008, 0.0),
+        axis: Vector3::new(tilt.sin(), 0.0, -tilt.cos()),
+        radius_m: 0.13,
+        start_rad: far - 40_f64.to_radians(),
+        span_rad: 80_f64.to_radians(),
+    };
+    let points = synthetic::arc_points(&outline, 200, 0.0005, &mut rng);
+    let chains = vec![EdgeChain {
+        pixels: vec![[0, 0]; points.len()],
+        edge_indices: (0..points.len()).collect(),
+        points_m: points,
+        closed: false,
+    }];
+    let segment = SegmentInfo::from_points(ring).expect("segment");
+    let result = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
+    let best = result.best().expect("a hypothesis");
+    let JointKind::Revolute { axis_point_m, axis_direction } = best.kind else { panic!("revolute expected") };
+    assert!(
+        matches!(best.evidence.kind, EvidenceKind::Circle { plane_source: PlaneSource::Given, .. }),
+        "{:?}",
+        best.evidence.kind
+    );
+    let axis_error = angle_between_lines(&axis_direction, &truth.axis);
+    assert!(axis_error < 0.5_f64.to_radians(), "axis {:.2} deg off", axis_error.to_degrees());
+    let offset = axis_point_m - truth.center_m;
+    let offset = (offset - truth.axis * offset.dot(&truth.axis)).norm();
+    assert!(offset < 0.002, "axis {:.1} mm from the centre", offset * 1e3);
+    // The rim's nearest point to the camera (at the origin) is towards -y.
+    let nearest = truth.center_m - Vector3::y() * 0.12;
+    let miss = (best.grasp_point_m - nearest).norm();
+    assert!(miss < 0.02, "grasp {:.3} m from the rim's nearest point", miss);
 }

@@ -99,12 +99,24 @@ pub struct GivenPlane {
     /// How much worse than its own PCA plane (RMS, metres) a chain may fit a plane with this
     /// normal and still count as lying in it (used by [`PlaneChoice::Best`]).
     pub tolerance_m: f64,
+    /// A chain whose own plane is within this angle of the given one counts as lying in it
+    /// too (used by [`PlaneChoice::Best`]). An edge traced along a round rim's outline leans
+    /// out of the rim's plane: seen from above, the outline runs over the tube's far side at
+    /// the top and its near side at the bottom, a tilt of a few degrees that its RMS alone
+    /// would call another plane.
+    pub tilt_tolerance_rad: f64,
 }
 
 impl GivenPlane {
-    /// A plane with default uncertainty (0.5 degree) and tolerance (2 mm).
+    /// A plane with default uncertainty (0.5 degree) and tolerances (2 mm, 6 degrees).
     pub fn new(normal: Vector3<f64>, point_m: Vector3<f64>) -> Self {
-        Self { normal, point_m, normal_std_rad: 0.5_f64.to_radians(), tolerance_m: 0.002 }
+        Self {
+            normal,
+            point_m,
+            normal_std_rad: 0.5_f64.to_radians(),
+            tolerance_m: 0.002,
+            tilt_tolerance_rad: 6_f64.to_radians(),
+        }
     }
 
     fn validated(&self) -> Result<Self, FitError> {
@@ -122,6 +134,12 @@ impl GivenPlane {
                 format!("{} must be finite and >= 0", self.tolerance_m),
             ));
         }
+        if !(self.tilt_tolerance_rad.is_finite() && self.tilt_tolerance_rad >= 0.0) {
+            return Err(FitError::invalid(
+                "plane.tilt_tolerance_rad",
+                format!("{} must be finite and >= 0", self.tilt_tolerance_rad),
+            ));
+        }
         Ok(Self { normal, ..*self })
     }
 }
@@ -135,7 +153,8 @@ pub enum PlaneChoice {
     Given(GivenPlane),
     /// The better supported of the two. Rule: the given normal is used when the chain is
     /// consistent with it (its RMS about a plane with that normal through the chain's centroid
-    /// is at most its own PCA RMS + `tolerance_m`) and the given normal is more certain than the
+    /// is at most its own PCA RMS + `tolerance_m`, or its own normal is within
+    /// `tilt_tolerance_rad` of the given one) and the given normal is more certain than the
     /// chain's own (`normal_std_rad` below [`PlaneFit::normal_std_rad`], which is large on
     /// short, nearly straight arcs). Otherwise the chain's own plane: a long arc defines its
     /// plane better than a segment fit, and a chain that does not lie in the segment's plane
@@ -240,7 +259,8 @@ pub fn fit_circle_3d_with(
         }
         PlaneChoice::Best(given) => {
             let g = given.validated()?;
-            let consistent = rms_about(&g.normal) <= own.rms_m + g.tolerance_m;
+            let tilt = own.normal().dot(&g.normal).abs().min(1.0).acos();
+            let consistent = rms_about(&g.normal) <= own.rms_m + g.tolerance_m || tilt <= g.tilt_tolerance_rad;
             if consistent && g.normal_std_rad < own.normal_std_rad {
                 (PlaneSource::Given, g.normal, g.normal_std_rad, None)
             } else {

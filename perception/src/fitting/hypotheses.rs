@@ -103,6 +103,8 @@ pub struct ModelFitParams {
     pub plane: PlaneStrategy,
     /// [`GivenPlane::tolerance_m`] for the segment plane.
     pub plane_tolerance_m: f64,
+    /// [`GivenPlane::tilt_tolerance_rad`] for the segment plane.
+    pub plane_tilt_tolerance_rad: f64,
     pub lm_max_iterations: usize,
     /// Chains with fewer points are not fitted.
     pub min_chain_points: usize,
@@ -152,6 +154,7 @@ impl Default for ModelFitParams {
             circle_method: CircleMethod::HyperLm,
             plane: PlaneStrategy::Best,
             plane_tolerance_m: 0.002,
+            plane_tilt_tolerance_rad: 6_f64.to_radians(),
             lm_max_iterations: DEFAULT_LM_MAX_ITERATIONS,
             min_chain_points: 12,
             min_diameter_fraction: 0.5,
@@ -211,6 +214,12 @@ impl ModelFitParams {
             if !(value.is_finite() && (0.0..=1.0).contains(&value)) {
                 return Err(FitError::invalid(name, format!("{value} must lie in [0, 1]")));
             }
+        }
+        if !(self.plane_tilt_tolerance_rad.is_finite() && (0.0..=0.5 * PI).contains(&self.plane_tilt_tolerance_rad)) {
+            return Err(FitError::invalid(
+                "plane_tilt_tolerance_rad",
+                format!("{} must lie in [0, pi/2]", self.plane_tilt_tolerance_rad),
+            ));
         }
         if !(self.min_arc_span_rad.is_finite() && (0.0..=2.0 * PI).contains(&self.min_arc_span_rad)) {
             return Err(FitError::invalid(
@@ -466,6 +475,7 @@ pub fn fit_joint_models(
         point_m: segment.plane_point_m,
         normal_std_rad: segment.plane_normal_std_rad,
         tolerance_m: params.plane_tolerance_m,
+        tilt_tolerance_rad: params.plane_tilt_tolerance_rad,
     };
     let plane = match params.plane {
         PlaneStrategy::Own => PlaneChoice::Own,
@@ -616,19 +626,97 @@ fn merge_lines(ctx: &Context, chains: &[EdgeChain], mut lines: Vec<LineCandidate
     out
 }
 
-fn circle_hypothesis(ctx: &Context, c: &CircleCandidate) -> JointHypothesis {
-    let fit = &c.fit;
-    // Sample the observed arc; the camera is at the origin.
-    const SAMPLES: usize = 64;
-    let mut best = (fit.arc_start_rad, f64::INFINITY);
-    for k in 0..=SAMPLES {
-        let angle = fit.arc_start_rad + fit.arc_span_rad * k as f64 / SAMPLES as f64;
-        let d = fit.point_at(angle).norm();
-        if d < best.1 {
-            best = (angle, d);
+/// Angular bins of the rim-support test in [`rim_grasp_angle`].
+const RIM_BINS: usize = 128;
+/// Segment points this close to the circle (radially and out of its plane) show the rim there.
+const RIM_SUPPORT_M: f64 = 0.015;
+/// Points a bin needs to count as rim (one could be noise).
+const RIM_MIN_POINTS: usize = 2;
+
+/// The grasp on a wheel: the rim point nearest the camera (the camera is at the origin).
+/// The rim is taken where the segment's points show it, all the way round, not only along
+/// the edge chains the circle was fitted to: a rim whose edges broke up leaves a short arc
+/// (a stretch of the far side, say) while the segment holds the whole ring. Without segment
+/// points, or where none lie on the circle, the fitted arc stands in.
+fn rim_grasp_angle(ctx: &Context, fit: &Circle3Fit) -> f64 {
+    let mut support = [0usize; RIM_BINS];
+    let bin = |angle: f64| {
+        ((angle.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * RIM_BINS as f64) as usize).min(RIM_BINS - 1)
+    };
+    for p in ctx.segment.points_m.as_deref().unwrap_or_default() {
+        let d = p - fit.center_m;
+        let (x, y) = (d.dot(&fit.in_plane_axes[0]), d.dot(&fit.in_plane_axes[1]));
+        let off_plane = d.dot(&fit.normal);
+        if ((x * x + y * y).sqrt() - fit.radius_m).abs() <= RIM_SUPPORT_M && off_plane.abs() <= RIM_SUPPORT_M {
+            support[bin(y.atan2(x))] += 1;
         }
     }
-    let grasp = fit.point_at(best.0);
+    let nearest = |angles: &mut dyn Iterator<Item = f64>| {
+        angles.map(|a| (a, fit.point_at(a).norm())).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(a, _)| a)
+    };
+    let on_rim = nearest(
+        &mut (0..RIM_BINS)
+            .filter(|&k| support[k] >= RIM_MIN_POINTS)
+            .map(|k| (k as f64 + 0.5) / RIM_BINS as f64 * std::f64::consts::TAU),
+    );
+    const SAMPLES: usize = 64;
+    on_rim
+        .or_else(|| {
+            nearest(&mut (0..=SAMPLES).map(|k| fit.arc_start_rad + fit.arc_span_rad * k as f64 / SAMPLES as f64))
+        })
+        .unwrap_or(fit.arc_start_rad)
+}
+
+/// Half width of the band about the fitted circle whose segment points locate the rim's centre.
+const RIM_CENTRE_BAND_M: f64 = 0.025;
+/// Angular sectors the band's points must cover (three quarters of them) to locate the centre.
+const RIM_CENTRE_SECTORS: usize = 32;
+
+/// The rim's centre from the segment's points about the fitted circle, when they go nearly
+/// all round it. An outline's points sit where the view grazes the rim's tube, higher on one
+/// side than the other when seen from above, which moves a circle fitted to them by several
+/// millimetres (and a wheel turned about a wrong centre falls short of its goal); the rim's
+/// seen surface all round has its centre where the wheel's is. The radius stays the edge's.
+fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Vector3<f64>> {
+    let points = ctx.segment.points_m.as_deref()?;
+    let [e0, e1] = fit.in_plane_axes;
+    let mut centre = fit.center_m;
+    // Twice: the band follows the centre it moved.
+    for _ in 0..2 {
+        let mut sectors = [false; RIM_CENTRE_SECTORS];
+        let band: Vec<nalgebra::Vector2<f64>> = points
+            .iter()
+            .filter_map(|p| {
+                let d = p - centre;
+                let (x, y) = (d.dot(&e0), d.dot(&e1));
+                let near = ((x * x + y * y).sqrt() - fit.radius_m).abs() <= RIM_CENTRE_BAND_M
+                    && d.dot(&fit.normal).abs() <= RIM_CENTRE_BAND_M;
+                near.then(|| {
+                    let a = y.atan2(x).rem_euclid(std::f64::consts::TAU);
+                    sectors[((a / std::f64::consts::TAU * RIM_CENTRE_SECTORS as f64) as usize)
+                        .min(RIM_CENTRE_SECTORS - 1)] = true;
+                    nalgebra::Vector2::new(x, y)
+                })
+            })
+            .collect();
+        if sectors.iter().filter(|s| **s).count() * 4 < RIM_CENTRE_SECTORS * 3 {
+            return None;
+        }
+        let ring = super::circle2d::fit_circle(&band, ctx.params.circle_method, ctx.params.lm_max_iterations).ok()?;
+        centre += ring.center_m.x * e0 + ring.center_m.y * e1;
+    }
+    // A large move means the band held something else (a hub, a face): keep the edge's.
+    ((centre - fit.center_m).norm() <= 0.2 * fit.radius_m).then_some(centre)
+}
+
+fn circle_hypothesis(ctx: &Context, c: &CircleCandidate) -> JointHypothesis {
+    let mut refined = c.fit;
+    if let Some(centre) = rim_centre(ctx, &c.fit) {
+        refined.center_m = centre;
+    }
+    let fit = &refined;
+    let grasp_angle = rim_grasp_angle(ctx, fit);
+    let grasp = fit.point_at(grasp_angle);
     let angle_to_normal = angle_between_lines(&fit.normal, &ctx.normal);
     let plane = match fit.plane_source {
         PlaneSource::Own => "own plane",
@@ -637,7 +725,7 @@ fn circle_hypothesis(ctx: &Context, c: &CircleCandidate) -> JointHypothesis {
     JointHypothesis {
         kind: JointKind::Revolute { axis_point_m: fit.center_m, axis_direction: fit.normal },
         grasp_point_m: grasp,
-        force_direction: fit.tangent_at(best.0),
+        force_direction: fit.tangent_at(grasp_angle),
         standard_error: StandardError {
             direction_rad: fit.std_error.axis_rad,
             position_m: fit.std_error.center_m,

@@ -160,16 +160,20 @@ struct Obb {
 
 /// Cell size of the fill test, metres.
 const FILL_CELL_M: f64 = 0.01;
+/// A thin strip whose midline bows out by more than this share of its box's width is curved
+/// (a stretch of a wheel's rim): its box holds the seen-empty inside of the curve.
+const CURVED_STRIP_SAGITTA: f64 = 0.1;
 
 /// The part's box: its smallest footprint rectangle (3 degree search) in the support plane,
 /// from the plane up to the top; without a support, the smallest rectangle in the plane of the
 /// two largest principal axes, kept only when the points fill most of it (a solid part, not a
-/// ring).
+/// ring) and, for a `thin` part, do not bow out across it (not a curved strip).
 fn bounding_box(
     pts: &[Point3<f64>],
     c: &Point3<f64>,
     axes: &[Vector3<f64>; 3],
     support: Option<&Plane>,
+    thin: bool,
 ) -> Option<Obb> {
     // The support box only for parts that stand on the support (a wheel on a panel above the
     // table does not reach down to it).
@@ -228,7 +232,7 @@ fn bounding_box(
                 filled[j * nx + i] = true;
             }
             let fill = filled.iter().filter(|f| **f).count() as f64 / filled.len() as f64;
-            if fill < 0.6 {
+            if fill < 0.6 || (thin && curved_strip(pts, c, &u, &v, a1 - a0, b1 - b0)) {
                 return None;
             }
             (mid + up * (0.5 * (lo + hi) - (mid - c).dot(&up)), 0.5 * (hi - lo))
@@ -236,6 +240,32 @@ fn bounding_box(
     };
     let half = Vector3::new(0.5 * (a1 - a0), 0.5 * (b1 - b0), half_up).map(|x| (x - OBB_NOISE_M).max(5e-4));
     Some(Obb { centre, axes: Matrix3::from_columns(&[u, v, up]), half })
+}
+
+/// Whether the points' midline along the rectangle's longer side (`u` or `v`, of lengths
+/// `len_u`, `len_v`) bows out by more than [`CURVED_STRIP_SAGITTA`] of its width: a least-squares
+/// parabola across the strip, its sagitta over the strip's length.
+fn curved_strip(
+    pts: &[Point3<f64>],
+    c: &Point3<f64>,
+    u: &Vector3<f64>,
+    v: &Vector3<f64>,
+    len_u: f64,
+    len_v: f64,
+) -> bool {
+    let (along, across, length, width) = if len_u >= len_v { (u, v, len_u, len_v) } else { (v, u, len_v, len_u) };
+    // Normal equations of w = a s^2 + b s + k.
+    let mut m = Matrix3::zeros();
+    let mut r = Vector3::zeros();
+    for p in pts {
+        let d = p - c;
+        let (s, w) = (d.dot(along), d.dot(across));
+        let basis = Vector3::new(s * s, s, 1.0);
+        m += basis * basis.transpose();
+        r += basis * w;
+    }
+    let Some(coef) = m.lu().solve(&r) else { return false };
+    coef.x.abs() * (0.5 * length).powi(2) > CURVED_STRIP_SAGITTA * width
 }
 
 /// Separating-axis test of two oriented boxes.
@@ -422,7 +452,9 @@ pub fn plan_grasps(
     // faces, and the box stands in for the unseen rest (as the cluster planner's bounding box
     // does). Fingers and palm must stay outside it. Hollow parts (wheels: the box would cover
     // the hole the fingers reach through) keep the points-only check.
-    let obb = bounding_box(&pts, &c, &axes, support);
+    // A thin curved strip (a stretch of a wheel's rim) gets no box: the box would span the
+    // inside of its curve, which the camera sees empty, and a finger there is no collision.
+    let obb = bounding_box(&pts, &c, &axes, support, thin);
     // Approaches: against the normal (face), and along each principal axis unless it comes
     // from behind the part or duplicates the face approach.
     let nn = n.into_inner();

@@ -321,3 +321,50 @@ fn bad_segments_are_rejected() {
     pts[7].y = 0.0;
     assert!(plan_grasps(&pts, &Vector3::zeros(), None, &GraspOptions::default()).is_err());
 }
+
+/// The stretch of a valve wheel's rim about a grasp point at its top, as the session sends it
+/// (the rim's seen surface within 6 cm of the point): a thin, curved piece. The hand takes it
+/// along the wheel's axis with the fingers either side of the rim, and neither finger stands in
+/// the rim's tube.
+#[test]
+fn a_stretch_of_a_wheel_rim_is_grasped_along_the_wheel_axis() {
+    let centre = Vector3::new(0.77, 0.17, 1.12);
+    let (major_m, tube_m) = (0.12, 0.01);
+    // The wheel faces the robot (-x); the camera is above and behind the hand.
+    let camera = Vector3::new(0.0, 0.0, 1.5);
+    let noise = Normal::new(0.0, 0.001).unwrap();
+    let top = centre + Vector3::new(0.0, 0.0, major_m);
+    let mut with_face = 0;
+    for seed in 0..10 {
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let mut points = Vec::new();
+        while points.len() < 60 {
+            let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let b: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let radial = Vector3::new(0.0, a.cos(), a.sin());
+            let normal = radial * b.cos() + Vector3::new(-1.0, 0.0, 0.0) * b.sin();
+            let p = centre + radial * major_m + normal * tube_m;
+            if normal.dot(&(camera - p)) <= 0.0 || (p - top).norm() > 0.06 {
+                continue;
+            }
+            let jitter = Vector3::from_fn(|_, _| noise.sample(&mut rng));
+            points.push(Point3::from(p + jitter));
+        }
+        // As many candidates as the session asks for (edge grasps across the rim rank higher).
+        let options = GraspOptions { max_grasps: 60, ..GraspOptions::default() };
+        let grasps = plan_grasps(&points, &Vector3::new(-1.0, 0.0, 0.0), None, &options).unwrap();
+        let along_axis: Vec<&Grasp> =
+            grasps.iter().filter(|g| (g.base_from_tool.rotation * Vector3::x()).x > 0.95).collect();
+        with_face += usize::from(!along_axis.is_empty());
+        for g in along_axis {
+            for side in [-0.5, 0.5] {
+                let pad = g.base_from_tool * Point3::new(0.0, side * g.opening_m, 0.0);
+                let d = pad.coords - centre;
+                let in_plane = Vector3::new(0.0, d.y, d.z);
+                let to_tube = (in_plane.norm() - major_m).hypot(d.x);
+                assert!(to_tube >= tube_m - 0.002, "seed {seed}: a pad is {to_tube:.4} m from the tube's centre line");
+            }
+        }
+    }
+    assert_eq!(with_face, 10, "grasps along the wheel's axis in {with_face} of 10 draws");
+}

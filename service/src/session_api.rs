@@ -50,11 +50,30 @@ pub struct SessionApi {
     pub(crate) robot: Option<RobotLink>,
     /// The simulated busy box when it is the frame source (its simulated contact).
     pub(crate) sim: Option<Arc<SimHandle>>,
+    /// The robot's own step that failed last, with what it was tried on: it is not tried
+    /// again (and not reported again) until the task or the arm's pose changes, so that a
+    /// supervisor taking or releasing control does not wait for the same failure each time.
+    stalled: Arc<std::sync::Mutex<Option<(AutoStep, WorldState)>>>,
+}
+
+/// How a robot step ended, for [`SessionApi::drive`].
+enum StepOutcome {
+    /// Taken: the next may follow.
+    Done,
+    /// Nothing more for the robot to do by itself (the supervisor decides).
+    Stop,
+    /// It cannot be taken as things are (it said why in the world model).
+    Stalled,
+}
+
+/// What a robot step depends on: the world model less what changes with every command.
+fn step_inputs(state: &WorldState) -> WorldState {
+    WorldState { version: 0, controller: None, events: Default::default(), ..state.clone() }
 }
 
 impl SessionApi {
     pub fn new(session: Session, perception: PerceptionApi, stop: tokio::sync::watch::Receiver<bool>) -> Self {
-        Self { session, perception, stop, robot: None, sim: None }
+        Self { session, perception, stop, robot: None, sim: None, stalled: Arc::default() }
     }
 
     /// Grasps, plans and motion through this planner.
@@ -75,6 +94,10 @@ impl SessionApi {
 
     /// Applies the robot-side work a command asks for, then the steps its autonomy grants.
     async fn carry_out(&self, command: &Command) -> Result<(), ServiceError> {
+        if matches!(command, Command::StowArm | Command::Jog { .. }) {
+            // The arm moves: what was out of its reach may not be any more.
+            *self.stalled() = None;
+        }
         match command {
             Command::Select { op, rect, view } => self.select(*op, *rect, view.as_ref()).await?,
             Command::NextSuggestion | Command::PreviousSuggestion => {
@@ -139,35 +162,62 @@ impl SessionApi {
     async fn drive(&self) -> Result<(), ServiceError> {
         for _ in 0..MAX_AUTO_STEPS {
             let Some(step) = self.session.next_automatic_step() else { return Ok(()) };
-            match step {
-                AutoStep::AcceptSegment => {
-                    self.session.auto_step(step)?;
+            if self.stalled().as_ref().is_some_and(|(s, i)| *s == step && *i == step_inputs(&self.session.snapshot())) {
+                return Ok(());
+            }
+            let done = self.take_step(step).await;
+            // What the failure was tried on includes what it wrote (its event, a fault).
+            let stall = || *self.stalled() = Some((step, step_inputs(&self.session.snapshot())));
+            match done {
+                Ok(StepOutcome::Done) => *self.stalled() = None,
+                Ok(StepOutcome::Stop) => return Ok(()),
+                Ok(StepOutcome::Stalled) => {
+                    stall();
+                    return Ok(());
                 }
-                AutoStep::Fit => {
-                    let before = self.session.snapshot().version;
-                    self.fit().await?;
-                    // No model: the robot cannot go on by itself; the supervisor decides.
-                    if self.session.snapshot().phase == Phase::SegmentAccepted
-                        || self.session.snapshot().version == before
-                    {
-                        return Ok(());
-                    }
-                }
-                AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute
-                    if self.robot.is_none() =>
-                {
-                    return self.no_planner(&step);
-                }
-                AutoStep::PlanGrasps => self.plan_grasps().await?,
-                AutoStep::PickGrasp => self.pick_grasp().await?,
-                AutoStep::Preview => self.preview().await?,
-                AutoStep::Execute => {
-                    self.session.auto_step(step)?;
-                    self.execute().await?;
+                Err(e) => {
+                    stall();
+                    return Err(e);
                 }
             }
         }
         Ok(())
+    }
+
+    fn stalled(&self) -> std::sync::MutexGuard<'_, Option<(AutoStep, WorldState)>> {
+        // Only ever holds plain data: a panic elsewhere leaves nothing half-written.
+        self.stalled.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    async fn take_step(&self, step: AutoStep) -> Result<StepOutcome, ServiceError> {
+        match step {
+            AutoStep::AcceptSegment => {
+                self.session.auto_step(step)?;
+            }
+            AutoStep::Fit => {
+                let before = self.session.snapshot().version;
+                self.fit().await?;
+                // No model: the robot cannot go on by itself; the supervisor decides.
+                if self.session.snapshot().phase == Phase::SegmentAccepted || self.session.snapshot().version == before
+                {
+                    return Ok(StepOutcome::Stop);
+                }
+            }
+            AutoStep::PlanGrasps | AutoStep::PickGrasp | AutoStep::Preview | AutoStep::Execute
+                if self.robot.is_none() =>
+            {
+                self.no_planner(&step)?;
+                return Ok(StepOutcome::Stalled);
+            }
+            AutoStep::PlanGrasps => self.plan_grasps().await?,
+            AutoStep::PickGrasp => self.pick_grasp().await?,
+            AutoStep::Preview => self.preview().await?,
+            AutoStep::Execute => {
+                self.session.auto_step(step)?;
+                self.execute().await?;
+            }
+        }
+        Ok(StepOutcome::Done)
     }
 
     /// Records that a command or step needs the planner, which this service does not call yet.

@@ -150,6 +150,18 @@ async fn approve_level_prepares_the_lever_from_one_rectangle_and_every_watcher_s
     }
     assert!(versions.windows(2).all(|p| p[1] == p[0] + 1), "{versions:?}");
     assert_eq!(versions.last(), Some(&r.version));
+
+    // The step it could not take is not tried (and reported) again while nothing changes:
+    // handing control over and back leaves one report.
+    sup.send(Action::ReleaseControl(Empty {})).await?;
+    sup.send(Action::TakeControl(Empty {})).await?;
+    let mut w3 = server.session().watch(request(WatchRequest {})).await?.into_inner();
+    let snapshot = match w3.next().await {
+        Some(Ok(e)) => state_of(&e).cloned().ok_or_else(|| anyhow::anyhow!("no snapshot"))?,
+        other => anyhow::bail!("watch: {other:?}"),
+    };
+    let reports = snapshot.events.iter().filter(|e| e.text.contains("needs the planner")).count();
+    assert_eq!(reports, 1, "{:?}", snapshot.events.iter().map(|e| &e.text).collect::<Vec<_>>());
     server.stop().await
 }
 

@@ -35,7 +35,6 @@ fn assert_success(r: &TaskReport, max_commands: Option<u32>) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "flaky (issue 6 open): the valve's grasps are now and then all out of the arm's kinematic reach; run with --ignored"]
 async fn every_task_succeeds_at_the_approve_and_manual_levels() {
     let _serial = SERIAL.lock().await;
     let stack = stack(None).await;

@@ -48,6 +48,8 @@ const TELEOP_FREE_TARGET_RAD: f64 = 0.2;
 const TELEOP_HOLDING_TARGET_RAD: f64 = 0.08;
 const TELEOP_MAX_STEP_RAD: f64 = 0.2;
 const TELEOP_MIN_STEP_RAD: f64 = 0.005;
+/// Largest joint step of the fine staircase a cornered operator takes along the planned path.
+const TELEOP_FINE_RAD: f64 = 0.02;
 /// The waypoints before the grasp that count as near the part.
 const TELEOP_NEAR_WAYPOINTS: usize = 30;
 /// How long a task's execution may take (wall clock) before the script gives up.
@@ -763,6 +765,7 @@ impl Supervisor {
         let grasp_at = plan.grasp_waypoint as usize;
         let Some(mut q) = path.first().cloned() else { bail!("empty joint path") };
         let started = Instant::now();
+        let mut previous = 0;
         for (k, target) in path.iter().enumerate().skip(1) {
             let holding = k >= grasp_at;
             // Intermediate targets: coarse while moving freely, finer near the part (the last
@@ -775,39 +778,77 @@ impl Supervisor {
             if far < threshold && !last {
                 continue;
             }
-            // Joint by joint; a step the robot refuses (it would collide) waits until the
-            // other joints have moved, and is halved if nothing else can move.
-            let mut max_step = TELEOP_MAX_STEP_RAD;
-            loop {
-                let pending: Vec<usize> =
-                    (0..q.len()).filter(|&j| (target[j] - q[j]).abs() >= TELEOP_MIN_STEP_RAD).collect();
-                if pending.is_empty() {
-                    break;
-                }
-                let mut moved = false;
-                for j in pending {
-                    let step = (target[j] - q[j]).clamp(-max_step, max_step);
-                    let jog = pb::JogJoint {
-                        joint_index: j as u32,
-                        delta: step,
-                        holding_at_in_base: holding.then_some(holding_at),
-                    };
+            let hold = holding.then_some(holding_at);
+            let mut steps = Vec::new();
+            if !self.staircase(&mut q, target, TELEOP_MAX_STEP_RAD, hold, &mut steps).await? {
+                // Cornered: he backs off the way he came and follows every waypoint since the
+                // last target on a fine staircase, which keeps to the planned path.
+                for &(j, step) in steps.iter().rev() {
+                    let jog = pb::JogJoint { joint_index: j as u32, delta: -step, holding_at_in_base: hold };
                     let s = self.act(Action::JogJoint(jog), true).await?;
                     if last_event(&s).starts_with("fault") {
-                        continue;
+                        bail!("stuck at waypoint {k} after {} commands: backing off collides", self.counted);
                     }
-                    q[j] += step;
-                    moved = true;
+                    q[j] -= step;
                 }
-                if !moved {
-                    max_step /= 2.0;
-                    if max_step < TELEOP_MIN_STEP_RAD {
-                        bail!("stuck at waypoint {k} after {} commands: every joint step would collide", self.counted);
+                for (m, waypoint) in path.iter().enumerate().take(k + 1).skip(previous + 1) {
+                    let from = q.clone();
+                    let span = waypoint.iter().zip(&from).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                    let pieces = (span / TELEOP_FINE_RAD).ceil().max(1.0) as usize;
+                    for piece in 1..=pieces {
+                        let t = piece as f64 / pieces as f64;
+                        let via: Vec<f64> = from.iter().zip(waypoint).map(|(a, b)| a + (b - a) * t).collect();
+                        let hold = (m >= grasp_at).then_some(holding_at);
+                        if !self.staircase(&mut q, &via, TELEOP_FINE_RAD, hold, &mut Vec::new()).await? {
+                            bail!(
+                                "stuck at waypoint {m} after {} commands: every joint step would collide",
+                                self.counted
+                            );
+                        }
                     }
                 }
             }
+            previous = k;
         }
         Ok(started.elapsed().as_secs_f64())
+    }
+
+    /// Joint by joint from `q` to `target`, steps of at most `max_step`; a step the robot
+    /// refuses (it would collide) waits until the other joints have moved, and is halved if
+    /// nothing else can move. Each step taken goes to `steps`; false when cornered.
+    async fn staircase(
+        &mut self,
+        q: &mut [f64],
+        target: &[f64],
+        mut max_step: f64,
+        holding_at: Option<pb::Vector3>,
+        steps: &mut Vec<(usize, f64)>,
+    ) -> anyhow::Result<bool> {
+        loop {
+            let pending: Vec<usize> =
+                (0..q.len()).filter(|&j| (target[j] - q[j]).abs() >= TELEOP_MIN_STEP_RAD).collect();
+            if pending.is_empty() {
+                return Ok(true);
+            }
+            let mut moved = false;
+            for j in pending {
+                let step = (target[j] - q[j]).clamp(-max_step, max_step);
+                let jog = pb::JogJoint { joint_index: j as u32, delta: step, holding_at_in_base: holding_at };
+                let s = self.act(Action::JogJoint(jog), true).await?;
+                if last_event(&s).starts_with("fault") {
+                    continue;
+                }
+                q[j] += step;
+                steps.push((j, step));
+                moved = true;
+            }
+            if !moved {
+                max_step /= 2.0;
+                if max_step < TELEOP_MIN_STEP_RAD {
+                    return Ok(false);
+                }
+            }
+        }
     }
 
     /// The manual level: the supervisor paints the part with small rectangles, sets the axis,

@@ -408,6 +408,16 @@ fn lever_bar_rotates_about_the_segment_normal_at_its_lower_end() {
 
 // ---------------------------------------------------------------- joint models from circles
 
+/// An open edge chain of 3D points (pixel positions unused by the fitting).
+fn chain_of(points_m: Vec<Vector3<f64>>) -> EdgeChain {
+    EdgeChain {
+        pixels: vec![[0, 0]; points_m.len()],
+        edge_indices: (0..points_m.len()).collect(),
+        points_m,
+        closed: false,
+    }
+}
+
 fn wheel_segment(spec: &ArcSpec) -> SegmentInfo {
     SegmentInfo {
         plane_normal: spec.axis,
@@ -490,15 +500,7 @@ fn axis_closest_to_the_segment_normal_ranks_first() {
         center_m: Vector3::new(0.02, 0.0, 1.02),
         ..aligned
     };
-    let chain = |spec: &ArcSpec, rng: &mut rand_pcg::Pcg64| {
-        let points = synthetic::arc_points(spec, 200, 0.001, rng);
-        EdgeChain {
-            pixels: vec![[0, 0]; points.len()],
-            edge_indices: (0..points.len()).collect(),
-            points_m: points,
-            closed: false,
-        }
-    };
+    let chain = |spec: &ArcSpec, rng: &mut rand_pcg::Pcg64| chain_of(synthetic::arc_points(spec, 200, 0.001, rng));
     // The tilted circle first, so that order alone cannot make the aligned one win.
     let chains = vec![chain(&tilted, &mut rng), chain(&aligned, &mut rng)];
     let segment = SegmentInfo { diameter_m: 0.25, ..wheel_segment(&aligned) };
@@ -524,8 +526,7 @@ fn rim_broken_into_pieces_is_refitted_as_one_circle() {
     let pieces: Vec<EdgeChain> = (0..3)
         .map(|k| {
             let piece = ArcSpec { start_rad: k as f64 * 2.0, ..spec };
-            let points = synthetic::arc_points(&piece, 90, 0.0015, &mut rng);
-            EdgeChain { pixels: vec![[0, 0]; 90], edge_indices: (0..90).collect(), points_m: points, closed: false }
+            chain_of(synthetic::arc_points(&piece, 90, 0.0015, &mut rng))
         })
         .collect();
     let result = fit_joint_models(&pieces, &wheel_segment(&spec), &ModelFitParams::default()).expect("fit");
@@ -553,12 +554,7 @@ fn no_model_is_explicit() {
     assert!(result.hypotheses.is_empty() && result.best().is_none());
 
     let mut rng = synthetic::rng(70);
-    let short = EdgeChain {
-        points_m: synthetic::arc_points(&spec, 5, 0.0, &mut rng),
-        pixels: vec![[0, 0]; 5],
-        edge_indices: (0..5).collect(),
-        closed: false,
-    };
+    let short = chain_of(synthetic::arc_points(&spec, 5, 0.0, &mut rng));
     let result = fit_joint_models(&[short], &segment, &params).expect("fit");
     assert_eq!(result.no_model, Some(NoModelReason::AllChainsTooShort));
     assert_eq!(result.rejections.len(), 1);
@@ -569,16 +565,14 @@ fn no_model_is_explicit() {
             Vector3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), 1.0 + rng.random_range(-0.05..0.05))
         })
         .collect();
-    let chain =
-        EdgeChain { pixels: vec![[0, 0]; 60], edge_indices: (0..60).collect(), points_m: scatter, closed: false };
+    let chain = chain_of(scatter);
     let result = fit_joint_models(&[chain], &segment, &params).expect("fit");
     assert_eq!(result.no_model, Some(NoModelReason::AllRejected));
     assert_eq!(result.rejections[0].reasons.len(), 2, "{:?}", result.rejections);
 
     // A straight edge through the middle of the segment: no boundary, no bar.
     let line = synthetic::line_points(Vector3::new(-0.1, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0), 100, 0.0005, &mut rng);
-    let chain =
-        EdgeChain { pixels: vec![[0, 0]; 100], edge_indices: (0..100).collect(), points_m: line, closed: false };
+    let chain = chain_of(line);
     let result = fit_joint_models(&[chain], &segment, &params).expect("fit");
     assert_eq!(result.no_model, Some(NoModelReason::NoBoundaryLine), "{:?}", result.hypotheses);
 }
@@ -773,12 +767,7 @@ fn a_leaning_short_rim_outline_is_fitted_in_the_wheel_plane_and_grasped_nearest_
         span_rad: 80_f64.to_radians(),
     };
     let points = synthetic::arc_points(&outline, 200, 0.0005, &mut rng);
-    let chains = vec![EdgeChain {
-        pixels: vec![[0, 0]; points.len()],
-        edge_indices: (0..points.len()).collect(),
-        points_m: points,
-        closed: false,
-    }];
+    let chains = vec![chain_of(points)];
     let segment = SegmentInfo::from_points(ring).expect("segment");
     let result = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
     let best = result.best().expect("a hypothesis");

@@ -784,9 +784,7 @@ impl Supervisor {
                 // Cornered: he backs off the way he came and follows every waypoint since the
                 // last target on a fine staircase, which keeps to the planned path.
                 for &(j, step) in steps.iter().rev() {
-                    let jog = pb::JogJoint { joint_index: j as u32, delta: -step, holding_at_in_base: hold };
-                    let s = self.act(Action::JogJoint(jog), true).await?;
-                    if last_event(&s).starts_with("fault") {
+                    if !self.jog_joint(j, -step, hold).await? {
                         bail!("stuck at waypoint {k} after {} commands: backing off collides", self.counted);
                     }
                     q[j] -= step;
@@ -795,10 +793,10 @@ impl Supervisor {
                     let from = q.clone();
                     let span = waypoint.iter().zip(&from).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
                     let pieces = (span / TELEOP_FINE_RAD).ceil().max(1.0) as usize;
+                    let hold = (m >= grasp_at).then_some(holding_at);
                     for piece in 1..=pieces {
                         let t = piece as f64 / pieces as f64;
                         let via: Vec<f64> = from.iter().zip(waypoint).map(|(a, b)| a + (b - a) * t).collect();
-                        let hold = (m >= grasp_at).then_some(holding_at);
                         if !self.staircase(&mut q, &via, TELEOP_FINE_RAD, hold, &mut Vec::new()).await? {
                             bail!(
                                 "stuck at waypoint {m} after {} commands: every joint step would collide",
@@ -811,6 +809,13 @@ impl Supervisor {
             previous = k;
         }
         Ok(started.elapsed().as_secs_f64())
+    }
+
+    /// One counted joint step; false when the robot refuses it (it would collide).
+    async fn jog_joint(&mut self, joint: usize, delta: f64, holding_at: Option<pb::Vector3>) -> anyhow::Result<bool> {
+        let jog = pb::JogJoint { joint_index: joint as u32, delta, holding_at_in_base: holding_at };
+        let s = self.act(Action::JogJoint(jog), true).await?;
+        Ok(!last_event(&s).starts_with("fault"))
     }
 
     /// Joint by joint from `q` to `target`, steps of at most `max_step`; a step the robot
@@ -833,9 +838,7 @@ impl Supervisor {
             let mut moved = false;
             for j in pending {
                 let step = (target[j] - q[j]).clamp(-max_step, max_step);
-                let jog = pb::JogJoint { joint_index: j as u32, delta: step, holding_at_in_base: holding_at };
-                let s = self.act(Action::JogJoint(jog), true).await?;
-                if last_event(&s).starts_with("fault") {
+                if !self.jog_joint(j, step, holding_at).await? {
                     continue;
                 }
                 q[j] += step;

@@ -240,6 +240,11 @@ fn any_perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
     n.cross(&e).normalize()
 }
 
+/// Angle between two lines (directions of either sign), radians.
+pub(super) fn angle_between_lines(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.dot(b).abs().min(1.0).acos()
+}
+
 /// Fits a circle to 3D points: choose the plane, project, fit in 2D, lift the centre back.
 pub fn fit_circle_3d_with(
     points: &[Vector3<f64>],
@@ -259,7 +264,7 @@ pub fn fit_circle_3d_with(
         }
         PlaneChoice::Best(given) => {
             let g = given.validated()?;
-            let tilt = own.normal().dot(&g.normal).abs().min(1.0).acos();
+            let tilt = angle_between_lines(&own.normal(), &g.normal);
             let consistent = rms_about(&g.normal) <= own.rms_m + g.tolerance_m || tilt <= g.tilt_tolerance_rad;
             if consistent && g.normal_std_rad < own.normal_std_rad {
                 (PlaneSource::Given, g.normal, g.normal_std_rad, None)

@@ -12,15 +12,15 @@
 //! along the segment normal. A single frame cannot tell these apart, so all are offered, ranked,
 //! for the supervisor to toggle through (thesis 3.5).
 
-use std::f64::consts::PI;
+use std::f64::consts::{PI, TAU};
 
 use nalgebra::Vector3;
 
 use super::chains::EdgeChain;
 use super::circle2d::CircleMethod;
 use super::geometry::{
-    Circle3Fit, DEFAULT_LM_MAX_ITERATIONS, GivenPlane, LineFit, PlaneChoice, PlaneSource, fit_circle_3d_with,
-    fit_line_3d,
+    Circle3Fit, DEFAULT_LM_MAX_ITERATIONS, GivenPlane, LineFit, PlaneChoice, PlaneSource, angle_between_lines,
+    fit_circle_3d_with, fit_line_3d,
 };
 use super::{FitError, check_point, check_positive, unit_direction};
 
@@ -356,10 +356,6 @@ impl ModelFitResult {
     }
 }
 
-fn angle_between_lines(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
-    a.dot(b).abs().min(1.0).acos()
-}
-
 struct CircleCandidate {
     chains: Vec<usize>,
     fit: Circle3Fit,
@@ -638,26 +634,26 @@ const RIM_MIN_POINTS: usize = 2;
 /// the edge chains the circle was fitted to: a rim whose edges broke up leaves a short arc
 /// (a stretch of the far side, say) while the segment holds the whole ring. Without segment
 /// points, or where none lie on the circle, the fitted arc stands in.
+/// Which of `bins` equal sectors of the full turn `angle_rad` falls in.
+fn angle_bin(angle_rad: f64, bins: usize) -> usize {
+    ((angle_rad.rem_euclid(TAU) / TAU * bins as f64) as usize).min(bins - 1)
+}
+
 fn rim_grasp_angle(ctx: &Context, fit: &Circle3Fit) -> f64 {
     let mut support = [0usize; RIM_BINS];
-    let bin = |angle: f64| {
-        ((angle.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * RIM_BINS as f64) as usize).min(RIM_BINS - 1)
-    };
     for p in ctx.segment.points_m.as_deref().unwrap_or_default() {
         let d = p - fit.center_m;
         let (x, y) = (d.dot(&fit.in_plane_axes[0]), d.dot(&fit.in_plane_axes[1]));
         let off_plane = d.dot(&fit.normal);
         if ((x * x + y * y).sqrt() - fit.radius_m).abs() <= RIM_SUPPORT_M && off_plane.abs() <= RIM_SUPPORT_M {
-            support[bin(y.atan2(x))] += 1;
+            support[angle_bin(y.atan2(x), RIM_BINS)] += 1;
         }
     }
     let nearest = |angles: &mut dyn Iterator<Item = f64>| {
         angles.map(|a| (a, fit.point_at(a).norm())).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(a, _)| a)
     };
     let on_rim = nearest(
-        &mut (0..RIM_BINS)
-            .filter(|&k| support[k] >= RIM_MIN_POINTS)
-            .map(|k| (k as f64 + 0.5) / RIM_BINS as f64 * std::f64::consts::TAU),
+        &mut (0..RIM_BINS).filter(|&k| support[k] >= RIM_MIN_POINTS).map(|k| (k as f64 + 0.5) / RIM_BINS as f64 * TAU),
     );
     const SAMPLES: usize = 64;
     on_rim
@@ -692,9 +688,7 @@ fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Vector3<f64>> {
                 let near = ((x * x + y * y).sqrt() - fit.radius_m).abs() <= RIM_CENTRE_BAND_M
                     && d.dot(&fit.normal).abs() <= RIM_CENTRE_BAND_M;
                 near.then(|| {
-                    let a = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-                    sectors[((a / std::f64::consts::TAU * RIM_CENTRE_SECTORS as f64) as usize)
-                        .min(RIM_CENTRE_SECTORS - 1)] = true;
+                    sectors[angle_bin(y.atan2(x), RIM_CENTRE_SECTORS)] = true;
                     nalgebra::Vector2::new(x, y)
                 })
             })

@@ -140,6 +140,9 @@ impl SessionApi {
                     return Err(e);
                 }
             }
+            // A task paused mid-motion (by the supervisor or the heartbeat watchdog) holds
+            // the planner until cancelled; the new task must be able to move the arm.
+            Command::NewTask if self.robot.is_some() => self.end_execution().await?,
             // A stow is stopped the same way: its command then reports the end.
             Command::Cancel => {
                 if let Some(r) = &self.robot {

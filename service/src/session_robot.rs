@@ -765,8 +765,12 @@ impl SessionApi {
         let (Some(approach), Some(motion)) = (approach, motion) else {
             return Err(ServiceError::FailedPrecondition("no previewed plan on the planner: preview again".into()));
         };
-        if let Some(old) = robot.lock().execution.take() {
+        let old = robot.lock().execution.take();
+        if let Some(old) = old {
+            // Whatever the planner still holds of it (paused, stopped by the watchdog) would
+            // refuse the new plan: stop it first.
             old.abort();
+            robot.stop_all().await?;
         }
         let this = self.clone();
         let handle = tokio::spawn(async move {
@@ -811,6 +815,19 @@ impl SessionApi {
             tracing::warn!("retreat after the motion: {why}");
         }
         (true, format!("approach {:.1} s and motion {:.1} s done", approach.duration_s, motion.duration_s))
+    }
+
+    /// Ends what the planner still runs for the task (a new task replaces a paused one):
+    /// the motion is cancelled and its stage stops following it.
+    pub(crate) async fn end_execution(&self) -> Result<(), ServiceError> {
+        let robot = self.robot()?.clone();
+        let old = robot.lock().execution.take();
+        if let Some(old) = old {
+            robot.stop_all().await?;
+            old.abort();
+            robot.forget_plans();
+        }
+        Ok(())
     }
 
     /// One trajectory on the planner, followed to its end.

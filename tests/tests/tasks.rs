@@ -118,12 +118,23 @@ async fn a_lost_heartbeat_stops_the_arm_and_only_the_controller_resumes_it() {
         .unwrap();
     assert_eq!(refused.phase(), TaskPhase::Paused, "{:?}", refused.events.last());
 
-    // Back online, she resumes; the task completes.
+    // Back online, she resumes; the arm moves on.
     sup.start_heartbeat();
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(sup.world().unwrap().phase(), TaskPhase::Paused);
     sup.send(Action::Resume(pb::Empty {})).await.unwrap();
-    let r = sup.finish(pending).await.unwrap();
+    sup.wait_until(Duration::from_secs(10), |s| s.progress.as_ref().is_some_and(|p| p.time_s > t_later + 0.2))
+        .await
+        .unwrap();
+
+    // She pauses again and starts the task afresh from where the arm stands: the motion the
+    // planner still held for the old task must not block the new one.
+    sup.send(Action::Pause(pb::Empty {})).await.unwrap();
+    sup.wait_until(Duration::from_secs(5), |s| s.phase() == TaskPhase::Paused).await.unwrap();
+    drop(pending);
+    let again = sup.begin(&lever(), Mode::Approve).await.unwrap();
+    assert!(again.executing, "{}", again.report.reason);
+    let r = sup.finish(again).await.unwrap();
     println!("{}", r.json());
     assert_success(&r, None);
 }

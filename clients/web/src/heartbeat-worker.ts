@@ -1,6 +1,8 @@
 // The controlling tab's heartbeat, in a worker so that a busy page (decoding a cloud,
-// software WebGL) cannot delay it: SessionService.Heartbeat every 100 ms while the tab holds
-// control, one call at a time (plain http gives it one connection of the six).
+// software WebGL) cannot delay it: SessionService.Heartbeat every `periodMs` while the tab
+// holds control, one call at a time (plain http gives it one connection of the six). A reply
+// later than the period sends the next beat at once: the gap the planner's watchdog sees is
+// then the round trip, not the round trip rounded up to the next tick of a fixed timer.
 import { createClient } from "@connectrpc/connect";
 import { createGrpcWebTransport } from "@connectrpc/connect-web";
 import { SessionService } from "./gen/surrogate/v1/session_pb";
@@ -23,12 +25,22 @@ export interface HeartbeatReport {
 
 const session = createClient(SessionService, createGrpcWebTransport({ baseUrl: self.location.origin }));
 let config: HeartbeatConfig = { clientId: "", active: false, periodMs: 100 };
-let timer: ReturnType<typeof setInterval> | undefined;
+let timer: ReturnType<typeof setTimeout> | undefined;
 let inFlight = false;
 const report: HeartbeatReport = { sent: 0, ok: 0, errors: 0, lastError: "", maxGapMs: 0, maxRttMs: 0 };
 let lastSent = 0;
 
+/** The next beat one period after the last was sent (at once if that has passed). */
+function schedule(): void {
+  if (timer) clearTimeout(timer);
+  timer = undefined;
+  if (!config.active) return;
+  const wait = lastSent > 0 ? Math.max(0, lastSent + config.periodMs - performance.now()) : 0;
+  timer = setTimeout(beat, wait);
+}
+
 function beat(): void {
+  timer = undefined;
   if (!config.active || inFlight) return;
   inFlight = true;
   const t0 = performance.now();
@@ -48,16 +60,18 @@ function beat(): void {
       postMessage({ ...report });
       report.maxGapMs = 0;
       report.maxRttMs = 0;
+      schedule();
     });
 }
 
 self.onmessage = (e: MessageEvent<HeartbeatConfig>) => {
   const was = config;
   config = e.data;
-  if (!config.active) lastSent = 0;
-  if (!timer || was.periodMs !== config.periodMs) {
-    if (timer) clearInterval(timer);
-    timer = setInterval(beat, config.periodMs);
+  if (!config.active) {
+    lastSent = 0;
+    if (timer) clearTimeout(timer);
+    timer = undefined;
+  } else if (!was.active && !inFlight) {
+    schedule();
   }
-  if (config.active && !was.active) beat();
 };

@@ -28,7 +28,8 @@ import { Commander, calls, closingSession, codeName, clientId, errorText, sessio
 import { SceneView } from "./scene";
 import { WorldStore, isAdjustable, isFrozenPhase, isTerminal, phaseName } from "./world";
 
-const HEARTBEAT_MS = 100;
+// The planner stops the arm 250 ms after the last heartbeat (notes: G1, beat every 50 ms).
+const HEARTBEAT_MS = 50;
 
 const id = clientId();
 const commander = new Commander(id);

@@ -333,16 +333,27 @@ test("e: execute, pause, resume and cancel reach the planner's arm", { timeout: 
   await shot(page, "e-previewed");
 
   assert.ok(still(500), "the arm is still before Execute");
+  await page.evaluate(() => window.__surrogate.heartbeatTiming(true)); // from here on
   await page.click('button[data-cmd="execute"]');
   await world(phase(TaskPhase.EXECUTING), 10000, "execution");
   await until(() => moving(300), 10000, "the arm to move");
   await shot(page, "e-executing");
 
+  const beforeKey = ww.state.version;
   await page.keyboard.press(" ");
-  s = await world(phase(TaskPhase.PAUSED), 10000, "paused");
+  const since = (x) => x.events.filter((e) => e.version > beforeKey && !e.text.startsWith("progress "));
+  s = await world(
+    (x) => x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text)),
+    10000,
+    "paused",
+  );
+  // A watchdog stop first (a heartbeat late on a loaded machine) would make the key a Resume.
+  const hbAtPause = await page.evaluate(() => window.__surrogate.heartbeatTiming());
   assert.ok(
-    s.events.slice(-4).some((e) => e.text === "paused"),
-    "paused by the supervisor",
+    since(s).some((e) => e.text === "paused"),
+    `paused by the supervisor; since the key: ${since(s)
+      .map((e) => e.text)
+      .join(" | ")}; heartbeats ${JSON.stringify(hbAtPause)}`,
   );
   await new Promise((r) => setTimeout(r, 500)); // the controlled stop
   await until(() => still(500), 3000, "the arm to hold still");
@@ -361,6 +372,7 @@ test("e: execute, pause, resume and cancel reach the planner's arm", { timeout: 
   await page.waitForTimeout(500);
   await shot(page, "e-cancelled");
   const hb = await page.evaluate(() => window.__surrogate.heartbeatTiming());
+  console.log(`heartbeats: ${hb.ok} ok, longest gap ${hb.maxGapMs.toFixed(0)} ms, longest round trip ${hb.maxRttMs.toFixed(0)} ms`);
   assert.equal(hb.errors, 0, "no heartbeat failed");
 });
 

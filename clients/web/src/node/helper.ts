@@ -74,8 +74,10 @@ export class WorldWatcher {
       const timer = setTimeout(() => {
         cleanup();
         const s = this.state;
-        const last = s?.events
-          .slice(-4)
+        // Progress lines would crowd out what happened (a stop, a refusal).
+        const events = s?.events.filter((e) => !e.text.startsWith("progress ")) ?? [];
+        const last = events
+          .slice(-6)
           .map((e) => e.text)
           .join(" | ");
         reject(

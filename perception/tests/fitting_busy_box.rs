@@ -220,6 +220,13 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(fig.hinge_axis_deg.len() >= 16, "only {} hinge cases", fig.hinge_axis_deg.len());
     assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
+    // Each case, not only the median: a hinge 90 degrees off or none at all counts as a miss.
+    // 18 of 24 at the time of writing: three flaps seen as thin strips (nearly edge-on, or
+    // small) are taken for lever bars, and three get no model (no straight boundary edge
+    // survives edge linking: outlines that turn corners, or ragged ones).
+    let within = fig.hinge_axis_deg.iter().filter(|&&e| e <= 5.0).count();
+    let cases = fig.hinge_axis_deg.len() + fig.hinge_no_model;
+    assert!(within * 4 >= cases * 3, "hinge axes within 5 deg in {within} of {cases} cases");
 }
 
 #[test]

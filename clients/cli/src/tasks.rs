@@ -31,6 +31,8 @@ const HEARTBEAT_PERIOD: Duration = Duration::from_millis(50);
 const ROUGH_RECT_SCALE: f64 = 1.5;
 /// The supervisor approves a plan that reaches at least this share of the goal.
 const PLAN_SHARE: f64 = 0.95;
+/// Grasps the manual supervisor previews before he gives up.
+const MANUAL_MAX_GRASP_TRIES: usize = 30;
 /// A task succeeds when the part travels at least this share of the goal.
 const SUCCESS_SHARE: f64 = 0.9;
 /// Manual tiles: the supervisor paints the part with squares this big (pixels), each at
@@ -884,7 +886,9 @@ impl Supervisor {
             bail!("no grasp candidates: {}", last_event(&s));
         }
         // He picks the best-looking grasp near his grasp point; when the robot cannot
-        // reach it, the next one.
+        // reach it, the next one, through every candidate shown as reachable (that flag is
+        // kinematics only: at the edge of the arm's reach, as the valve is, most of them have
+        // no collision-free pre-grasp).
         let mut order: Vec<(usize, f64)> = s
             .grasps
             .iter()
@@ -894,9 +898,11 @@ impl Supervisor {
             .map(|(i, g)| (i, g.quality - 4.0 * (v3(g.position_in_base.as_ref()) - grasp.coords).norm()))
             .collect();
         order.sort_by(|a, b| b.1.total_cmp(&a.1));
-        for &(i, _) in order.iter().take(10) {
+        let mut last_try = String::from("no reachable candidate");
+        for &(i, _) in order.iter().take(MANUAL_MAX_GRASP_TRIES) {
             self.act(Action::ChooseGrasp(pb::ChooseGrasp { index: Some(i as u32) }), true).await?;
             let s = self.act(Action::Preview(pb::Empty {}), true).await?;
+            last_try = format!("grasp {i}: {}", last_event(&s));
             if s.phase() == TaskPhase::Previewed && s.plan.as_ref().is_some_and(|p| p.reachable_fraction >= PLAN_SHARE)
             {
                 report.grasp_quality = Some(s.grasps[i].quality);
@@ -907,7 +913,7 @@ impl Supervisor {
                 return Ok(());
             }
         }
-        bail!("none of the grasps he tried gives a full plan")
+        bail!("none of the grasps he tried gives a full plan (of {} reachable; last, {last_try})", order.len())
     }
 
     /// The affordance as the supervisor sets it by hand: he clicks the grasp point on the
@@ -962,11 +968,24 @@ impl Supervisor {
 
     /// Puts a mechanism back to a value (between runs).
     pub async fn reset(&mut self, mechanism: &str, value: f64) -> anyhow::Result<()> {
-        self.sim
-            .set_joints(pb::SetJointsRequest { joints: vec![pb::JointTarget { name: mechanism.into(), value }] })
-            .await
-            .context("SimulatorService/SetJoints")?;
-        Ok(())
+        // The planner's last update of a held mechanism may still be on its way and land after
+        // the reset: check that it held, and set it again if not.
+        for attempt in 0..5 {
+            self.sim
+                .set_joints(pb::SetJointsRequest { joints: vec![pb::JointTarget { name: mechanism.into(), value }] })
+                .await
+                .context("SimulatorService/SetJoints")?;
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            let (truth, _) = self.truth(mechanism).await?;
+            if (truth.state.joint_value - value).abs() <= 1e-9 {
+                return Ok(());
+            }
+            eprintln!(
+                "reset of {mechanism} to {value:.4} did not hold (now {:.4}; attempt {attempt}): setting it again",
+                truth.state.joint_value
+            );
+        }
+        bail!("the {mechanism} would not stay at {value:.4}")
     }
 }
 

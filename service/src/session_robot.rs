@@ -765,13 +765,8 @@ impl SessionApi {
         let (Some(approach), Some(motion)) = (approach, motion) else {
             return Err(ServiceError::FailedPrecondition("no previewed plan on the planner: preview again".into()));
         };
-        let old = robot.lock().execution.take();
-        if let Some(old) = old {
-            // Whatever the planner still holds of it (paused, stopped by the watchdog) would
-            // refuse the new plan: stop it first.
-            old.abort();
-            robot.stop_all().await?;
-        }
+        // Whatever the planner still holds of an earlier one would refuse the new plan.
+        stop_previous_execution(&robot).await?;
         let this = self.clone();
         let handle = tokio::spawn(async move {
             let (success, reason) = this.run_execution(&approach, &motion, retreat.as_ref()).await;
@@ -821,10 +816,7 @@ impl SessionApi {
     /// the motion is cancelled and its stage stops following it.
     pub(crate) async fn end_execution(&self) -> Result<(), ServiceError> {
         let robot = self.robot()?.clone();
-        let old = robot.lock().execution.take();
-        if let Some(old) = old {
-            robot.stop_all().await?;
-            old.abort();
+        if stop_previous_execution(&robot).await? {
             robot.forget_plans();
         }
         Ok(())
@@ -902,6 +894,17 @@ impl SessionApi {
         });
         Some(Tracking { stop, handle })
     }
+}
+
+/// Stops the execution this service started last, if there is one: its stages stop following
+/// it, and whatever the planner still holds of it (paused, stopped by the watchdog) is
+/// cancelled. Answers whether there was one.
+async fn stop_previous_execution(robot: &RobotLink) -> Result<bool, ServiceError> {
+    let old = robot.lock().execution.take();
+    let Some(old) = old else { return Ok(false) };
+    old.abort();
+    robot.stop_all().await?;
+    Ok(true)
 }
 
 struct Tracking {

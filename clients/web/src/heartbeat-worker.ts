@@ -65,13 +65,8 @@ function beat(): void {
 }
 
 self.onmessage = (e: MessageEvent<HeartbeatConfig>) => {
-  const was = config;
   config = e.data;
-  if (!config.active) {
-    lastSent = 0;
-    if (timer) clearTimeout(timer);
-    timer = undefined;
-  } else if (!was.active && !inFlight) {
-    schedule();
-  }
+  if (!config.active) lastSent = 0;
+  // Stops the timer when inactive; a beat in flight schedules the next itself.
+  if (!inFlight) schedule();
 };

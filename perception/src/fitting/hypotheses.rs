@@ -622,6 +622,20 @@ fn merge_lines(ctx: &Context, chains: &[EdgeChain], mut lines: Vec<LineCandidate
     out
 }
 
+/// Which of `bins` equal sectors of the full turn `angle_rad` falls in.
+fn angle_bin(angle_rad: f64, bins: usize) -> usize {
+    ((angle_rad.rem_euclid(TAU) / TAU * bins as f64) as usize).min(bins - 1)
+}
+
+/// In-plane coordinates of `p` about `centre` (on the fitted circle's axes) when it lies
+/// within `band_m` of a circle of the fit's radius there, radially and out of its plane.
+fn on_ring(fit: &Circle3Fit, centre: &Vector3<f64>, p: &Vector3<f64>, band_m: f64) -> Option<(f64, f64)> {
+    let d = p - centre;
+    let (x, y) = (d.dot(&fit.in_plane_axes[0]), d.dot(&fit.in_plane_axes[1]));
+    let near = ((x * x + y * y).sqrt() - fit.radius_m).abs() <= band_m && d.dot(&fit.normal).abs() <= band_m;
+    near.then_some((x, y))
+}
+
 /// Angular bins of the rim-support test in [`rim_grasp_angle`].
 const RIM_BINS: usize = 128;
 /// Segment points this close to the circle (radially and out of its plane) show the rim there.
@@ -634,18 +648,10 @@ const RIM_MIN_POINTS: usize = 2;
 /// the edge chains the circle was fitted to: a rim whose edges broke up leaves a short arc
 /// (a stretch of the far side, say) while the segment holds the whole ring. Without segment
 /// points, or where none lie on the circle, the fitted arc stands in.
-/// Which of `bins` equal sectors of the full turn `angle_rad` falls in.
-fn angle_bin(angle_rad: f64, bins: usize) -> usize {
-    ((angle_rad.rem_euclid(TAU) / TAU * bins as f64) as usize).min(bins - 1)
-}
-
 fn rim_grasp_angle(ctx: &Context, fit: &Circle3Fit) -> f64 {
     let mut support = [0usize; RIM_BINS];
     for p in ctx.segment.points_m.as_deref().unwrap_or_default() {
-        let d = p - fit.center_m;
-        let (x, y) = (d.dot(&fit.in_plane_axes[0]), d.dot(&fit.in_plane_axes[1]));
-        let off_plane = d.dot(&fit.normal);
-        if ((x * x + y * y).sqrt() - fit.radius_m).abs() <= RIM_SUPPORT_M && off_plane.abs() <= RIM_SUPPORT_M {
+        if let Some((x, y)) = on_ring(fit, &fit.center_m, p, RIM_SUPPORT_M) {
             support[angle_bin(y.atan2(x), RIM_BINS)] += 1;
         }
     }
@@ -683,14 +689,9 @@ fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Vector3<f64>> {
         let band: Vec<nalgebra::Vector2<f64>> = points
             .iter()
             .filter_map(|p| {
-                let d = p - centre;
-                let (x, y) = (d.dot(&e0), d.dot(&e1));
-                let near = ((x * x + y * y).sqrt() - fit.radius_m).abs() <= RIM_CENTRE_BAND_M
-                    && d.dot(&fit.normal).abs() <= RIM_CENTRE_BAND_M;
-                near.then(|| {
-                    sectors[angle_bin(y.atan2(x), RIM_CENTRE_SECTORS)] = true;
-                    nalgebra::Vector2::new(x, y)
-                })
+                let (x, y) = on_ring(fit, &centre, p, RIM_CENTRE_BAND_M)?;
+                sectors[angle_bin(y.atan2(x), RIM_CENTRE_SECTORS)] = true;
+                Some(nalgebra::Vector2::new(x, y))
             })
             .collect();
         if sectors.iter().filter(|s| **s).count() * 4 < RIM_CENTRE_SECTORS * 3 {

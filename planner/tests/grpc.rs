@@ -217,29 +217,51 @@ async fn plan_execute_stream_and_grasps() {
             pts.push([0.7 + 0.05 * a, -0.025 + 0.05 * b, 0.82]);
         }
     }
-    let grasps = c
-        .plan_grasps(pb::PlanGraspsRequest {
-            segment: Some(encode_unorganized(&pts, "base_link", None)),
-            plane_normal: Some(pb::Vector3 { x: -1.0, y: 0.0, z: 0.0 }),
-            support: Some(pb::SupportPlane {
-                normal: Some(pb::Vector3 { x: 0.0, y: 0.0, z: 1.0 }),
-                d_m: -0.72,
-                x_min_m: 0.5,
-                x_max_m: 1.2,
-                y_min_m: -0.6,
-                y_max_m: 0.6,
-                thickness_m: 0.03,
-            }),
-            max_grasps: 5,
-            check_reach: true,
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let request = pb::PlanGraspsRequest {
+        segment: Some(encode_unorganized(&pts, "base_link", None)),
+        plane_normal: Some(pb::Vector3 { x: -1.0, y: 0.0, z: 0.0 }),
+        support: Some(pb::SupportPlane {
+            normal: Some(pb::Vector3 { x: 0.0, y: 0.0, z: 1.0 }),
+            d_m: -0.72,
+            x_min_m: 0.5,
+            x_max_m: 1.2,
+            y_min_m: -0.6,
+            y_max_m: 0.6,
+            thickness_m: 0.03,
+        }),
+        max_grasps: 5,
+        check_reach: true,
+        scene: None,
+    };
+    let grasps = c.plan_grasps(request.clone()).await.unwrap().into_inner();
     assert!(!grasps.grasps.is_empty());
     // A box at 0.7 m in front of the right arm: some of its grasps are within reach.
     assert!(grasps.grasps.iter().any(|g| g.reachable), "no reachable grasp");
     assert!(grasps.grasps.iter().all(|g| (0.0..=1.0).contains(&g.quality) && g.opening_m <= 0.09));
+
+    // The same grasps with something in the way of each reachable pre-grasp (a 12 cm block
+    // of points about the hand there): none can be approached, and none is offered as
+    // reachable.
+    let mut blocks = Vec::new();
+    for g in grasps.grasps.iter().filter(|g| g.reachable) {
+        let t = g.base_from_pregrasp.as_ref().unwrap().translation.as_ref().unwrap();
+        for i in -6..=6 {
+            for j in -6..=6 {
+                for k in -6..=6 {
+                    let d = |n: i32| n as f64 * 0.01;
+                    blocks.push([(t.x + d(i)) as f32, (t.y + d(j)) as f32, (t.z + d(k)) as f32]);
+                }
+            }
+        }
+    }
+    let scene =
+        pb::CollisionScene { cloud: Some(encode_unorganized(&blocks, "base_link", None)), segment: None, table: None };
+    let blocked = c.plan_grasps(pb::PlanGraspsRequest { scene: Some(scene), ..request }).await.unwrap().into_inner();
+    assert_eq!(blocked.grasps.len(), grasps.grasps.len());
+    for (g, b) in grasps.grasps.iter().zip(&blocked.grasps) {
+        assert!(!b.reachable, "grasp {} was offered with its pre-grasp inside an obstacle", b.index);
+        assert_eq!(g.base_from_pregrasp, b.base_from_pregrasp, "the scene changed the candidates");
+    }
     beat.abort();
 }
 
@@ -393,6 +415,7 @@ async fn busy_box_scene_grasps_and_auto_grasp_plan() {
             support: Some(table),
             max_grasps: 50,
             check_reach: false,
+            scene: None,
         })
         .await
         .unwrap()

@@ -44,9 +44,10 @@ const MAX_GRASP_TRIES: usize = 16;
 /// RRT-Connect extensions of one grasp's approach plan.
 const APPROACH_RRT_ITERATIONS: u32 = 4000;
 /// The robot's pick stops after this many candidates in a row that reach no more than
-/// [`GRASP_GAIN`] beyond the best so far.
+/// [`GRASP_GAIN`] beyond the best so far, once the best reaches [`NEARLY_ALL_OF_THE_GOAL`].
 const GRASP_TRIES_WITHOUT_GAIN: usize = 5;
 const GRASP_GAIN: f64 = 0.02;
+const NEARLY_ALL_OF_THE_GOAL: f64 = 0.95;
 /// A candidate's rank: quality minus this per metre from the affordance's grasp point
 /// (the supervisor's grasp point steers the robot's pick).
 const GRASP_DISTANCE_PENALTY_PER_M: f64 = 4.0;
@@ -421,12 +422,15 @@ impl SessionApi {
         let state = self.session.snapshot();
         let GraspRegion { points: segment, normal, touchable } = self.grasp_region_in_base(&state)?;
         let seg: Vec<[f32; 3]> = segment.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+        // Reach is checked against the scene the approaches will be planned in.
+        let scene = self.scene_in_base(&touchable).await?;
         let req = pb::PlanGraspsRequest {
             segment: Some(encode_points(seg.len() as u32, 1, &seg, BASE_FRAME_ID, None)),
             plane_normal: Some(pbv(normal)),
             support: None,
             max_grasps: MAX_GRASPS,
             check_reach: true,
+            scene: Some(scene),
         };
         let grasps = robot.client().plan_grasps(req).await.map_err(status_to_error)?.into_inner().grasps;
         let centroid = segment.iter().fold(NVector3::zeros(), |a, p| a + p.coords) / segment.len().max(1) as f64;
@@ -518,25 +522,40 @@ impl SessionApi {
         let Some(affordance) = state.affordance else {
             return Err(ServiceError::FailedPrecondition("no affordance".into()));
         };
+        // Picking again (a new goal): the grasp in hand is tried first, its approach as planned.
+        let mut held = robot.lock().approach.clone();
+        if let Some((i, _)) = &held
+            && let Some(k) = order.iter().position(|(j, _)| j == i)
+        {
+            let first = order.remove(k);
+            order.insert(0, first);
+        }
         // A grasp is only as good as the motion it allows: the first whose approach plans
         // and whose motion reaches the whole goal wins; failing that, the one that gets furthest.
         let mut last = None;
         let mut best: Option<(usize, Planned, f64)> = None;
         let mut without_gain = 0;
         for &(i, _) in order.iter().take(MAX_GRASP_TRIES) {
-            // Past the best few, candidates rarely beat the best one: when several in a row
-            // have not, the robot takes it (each try plans an approach, about a second).
-            if best.is_some() && without_gain >= GRASP_TRIES_WITHOUT_GAIN {
+            // Past the best few, candidates rarely beat a plan that reaches nearly all of the
+            // goal: when several in a row have not, the robot takes it (each try plans an
+            // approach, up to half a second). Short of that it goes on looking: a lever's
+            // candidates reached 38-53% of 45 degrees, in no order of their quality.
+            if best.as_ref().is_some_and(|b| b.2 >= NEARLY_ALL_OF_THE_GOAL) && without_gain >= GRASP_TRIES_WITHOUT_GAIN
+            {
                 break;
             }
             let t0 = std::time::Instant::now();
-            let approach = match self.plan_approach(i).await {
-                Ok(p) => p,
-                Err(e) => {
-                    tracing::debug!(grasp = i, error = %e, elapsed_s = t0.elapsed().as_secs_f64(), "grasp approach failed");
-                    last = Some(e);
-                    continue;
-                }
+            let cached = held.take_if(|(j, _)| *j == i).map(|(_, p)| p);
+            let approach = match cached {
+                Some(p) => p,
+                None => match self.plan_approach(i).await {
+                    Ok(p) => p,
+                    Err(e) => {
+                        tracing::debug!(grasp = i, error = %e, elapsed_s = t0.elapsed().as_secs_f64(), "grasp approach failed");
+                        last = Some(e);
+                        continue;
+                    }
+                },
             };
             let fraction = match self.motion_preview(&robot, i, &approach, &affordance).await {
                 Ok(r) => r.reachable_fraction,
@@ -545,7 +564,7 @@ impl SessionApi {
                     continue;
                 }
             };
-            tracing::debug!(grasp = i, fraction, "grasp tried");
+            tracing::debug!(grasp = i, fraction, goal = affordance.goal, "grasp tried");
             if best.as_ref().is_none_or(|b| fraction > b.2 + GRASP_GAIN) {
                 best = Some((i, approach, fraction));
                 without_gain = 0;

@@ -68,7 +68,12 @@ impl Journal {
                     Err(e) => return Err(SessionError::Journal(format!("{}: line {}: {e}", path.display(), i + 1))),
                 };
                 replay(&mut model, &entry).map_err(|e| {
-                    SessionError::Journal(format!("{}: line {} does not replay: {e}", path.display(), i + 1))
+                    SessionError::Journal(format!(
+                        "{}: line {} does not replay: {e} (written by another build of the service, or edited? \
+                         move the file aside to start afresh)",
+                        path.display(),
+                        i + 1
+                    ))
                 })?;
                 valid_len += line.len() as u64 + 1;
                 entries.push(entry);

@@ -287,6 +287,10 @@ pub struct WorldState {
     pub grasps: Vec<GraspSummary>,
     /// `None` with grasps present: the robot picks.
     pub chosen_grasp: Option<usize>,
+    /// The chosen grasp is the robot's pick (not the supervisor's): a new goal has the robot
+    /// pick again, since its pick was the grasp whose motion went furthest towards the old one.
+    #[serde(default)]
+    pub grasp_picked_by_robot: bool,
     pub plan: Option<PlanSummary>,
     pub progress: Option<Progress>,
     pub estimate: Option<EstimateSummary>,
@@ -785,7 +789,16 @@ impl WorldModel {
                 let a = a.validated("affordance")?;
                 self.state.affordance = Some(a);
                 self.invalidate_plan();
-                format!("goal set to {goal}")
+                // Not while paused: the hand may be on the part.
+                let before_motion = matches!(phase, Phase::GraspChosen | Phase::Previewed);
+                if self.state.grasp_picked_by_robot && before_motion && self.state.phase == Phase::GraspChosen {
+                    self.state.chosen_grasp = None;
+                    self.state.grasp_picked_by_robot = false;
+                    self.state.phase = Phase::GraspsReady;
+                    format!("goal set to {goal}: the robot picks the grasp again for it")
+                } else {
+                    format!("goal set to {goal}")
+                }
             }
             Command::PlanGrasps => {
                 self.require(
@@ -817,6 +830,7 @@ impl WorldModel {
                     ));
                 }
                 self.state.chosen_grasp = *choice;
+                self.state.grasp_picked_by_robot = false;
                 self.invalidate_plan();
                 self.state.phase = if choice.is_some() { Phase::GraspChosen } else { Phase::GraspsReady };
                 match choice {
@@ -923,6 +937,7 @@ impl WorldModel {
     fn invalidate_grasps(&mut self) {
         self.state.grasps.clear();
         self.state.chosen_grasp = None;
+        self.state.grasp_picked_by_robot = false;
         self.state.plan = None;
         self.state.progress = None;
         self.state.phase = Phase::AffordanceSet;
@@ -953,6 +968,7 @@ impl WorldModel {
         s.affordance = None;
         s.grasps.clear();
         s.chosen_grasp = None;
+        s.grasp_picked_by_robot = false;
         s.plan = None;
         s.progress = None;
     }
@@ -1023,6 +1039,7 @@ impl WorldModel {
                 }
                 self.state.grasps = list.clone();
                 self.state.chosen_grasp = None;
+                self.state.grasp_picked_by_robot = false;
                 self.state.phase = if list.is_empty() { Phase::AffordanceSet } else { Phase::GraspsReady };
                 format!("{} grasp candidates", list.len())
             }
@@ -1031,6 +1048,7 @@ impl WorldModel {
                     return Err(stale("a grasp pick"));
                 }
                 self.state.chosen_grasp = Some(*i);
+                self.state.grasp_picked_by_robot = true;
                 self.state.phase = Phase::GraspChosen;
                 format!("the robot picked grasp {i}")
             }

@@ -144,6 +144,33 @@ fn approve_level_prepares_everything_and_executes_on_approval() {
 }
 
 #[test]
+fn a_new_goal_has_the_robot_pick_its_grasp_again_but_not_the_supervisors() {
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    let s = sup.s.clone();
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
+    sup.select_and_let_the_robot_work();
+    assert_eq!(phase(&s), Phase::Previewed);
+    assert!(s.snapshot().grasp_picked_by_robot);
+    // The robot picked grasp 0 for the fitted goal; the supervisor asks for another.
+    let change = sup.cmd(Command::SetGoal(0.4)).unwrap().unwrap();
+    let st = s.snapshot();
+    assert_eq!((st.phase, st.chosen_grasp, st.plan.is_none()), (Phase::GraspsReady, None, true), "{}", change.event);
+    assert!(change.event.contains("picks the grasp again"), "{}", change.event);
+    assert_eq!(s.next_automatic_step(), Some(AutoStep::PickGrasp));
+    run_robot(&s);
+    assert_eq!((phase(&s), s.snapshot().chosen_grasp), (Phase::Previewed, Some(0)));
+    // His own pick stays his: a new goal only plans it again.
+    sup.cmd(Command::ChooseGrasp(Some(1))).unwrap();
+    run_robot(&s);
+    assert!(!s.snapshot().grasp_picked_by_robot);
+    sup.cmd(Command::SetGoal(0.3)).unwrap();
+    let st = s.snapshot();
+    assert_eq!((st.phase, st.chosen_grasp), (Phase::GraspChosen, Some(1)));
+    assert_eq!(s.next_automatic_step(), Some(AutoStep::Preview));
+}
+
+#[test]
 fn manual_level_the_supervisor_sets_segment_axis_and_grasp() {
     let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
     let s = sup.s.clone();
@@ -457,6 +484,8 @@ proptest! {
                 Err(u) => s.update(u).is_ok(),
             };
             prop_assert_eq!(s.snapshot().version, v + u64::from(accepted), "step {}: {:?}", i, step);
+            let st = s.snapshot();
+            prop_assert!(!st.grasp_picked_by_robot || st.chosen_grasp.is_some(), "step {}: a robot's pick of no grasp", i);
             if let Some(auto) = s.next_automatic_step()
                 && matches!(auto, AutoStep::AcceptSegment | AutoStep::Execute)
             {

@@ -741,8 +741,9 @@ impl Supervisor {
     /// The teleoperation baseline: the operator moves the arm one joint at a time along a
     /// collision-free path, closes the gripper on the part and works the mechanism the same
     /// way. The path stands for a skilled operator's knowledge of where the arm must go: it
-    /// is the one the planner finds for the task (planned, not executed, and not counted).
-    /// Returns the wall time spent jogging, seconds.
+    /// is the one the planner finds for the task as he knows it, the axis as the manual
+    /// level's supervisor sets it, not the robot's fit (planned, not executed, and not
+    /// counted). Returns the wall time spent jogging, seconds.
     async fn teleop(
         &mut self,
         task: &Task,
@@ -751,7 +752,20 @@ impl Supervisor {
         report: &mut TaskReport,
     ) -> anyhow::Result<f64> {
         self.act(Action::SetAutonomy(AutonomyLevel::Approve as i32), false).await?;
-        let s = self.prepare_approved(task, truth, view, report).await?;
+        self.prepare_approved(task, truth, view, report).await?;
+        // A path about the fitted axis (8 mm off on the valve) would hold the operator to
+        // the robot's error: the wheel turned 0.875 of its goal along one.
+        let (affordance, _) = Self::hand_affordance(task, truth, view, report)?;
+        let s = self.act(Action::SetAffordance(affordance), false).await?;
+        let reach = s.plan.as_ref().map_or(0.0, |p| p.reachable_fraction);
+        if s.phase() != TaskPhase::Previewed || reach < PLAN_SHARE {
+            bail!(
+                "no path for the operator's axis (phase {:?}, {:.0}% of the goal): {}",
+                s.phase(),
+                reach * 100.0,
+                last_event(&s)
+            );
+        }
         let plan = s.plan.clone().context("no plan")?;
         let holding_at = s
             .chosen_grasp

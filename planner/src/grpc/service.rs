@@ -399,15 +399,18 @@ const PLAN_IK_ATTEMPTS: usize = 1500;
 /// Random restarts of the reach check per pose (about 20 ms for a miss in release builds).
 const REACH_IK_ATTEMPTS: usize = 150;
 
-/// Whether the arm can take the pre-grasp and the grasp (kinematics only; reachable poses
-/// solve in well under a millisecond, so the bound mostly limits the misses).
+/// Whether the arm can take the pre-grasp clear of the scene, and the grasp from there
+/// (reachable poses solve in well under a millisecond, so the bound mostly limits the misses).
+/// The grasp itself is kinematics only: the fingers close on the part, which the scene
+/// cloud may still hold. A pre-grasp the arm can only take inside the scene is not offered:
+/// its approach would fail however often it is planned.
 fn reachable(planner: &mut Planner, grasp: &Grasp, start: &[f64]) -> bool {
     // Bounded by attempts, not time: the same answer on a loaded machine.
     let options = IkOptions { budget: None, max_attempts: REACH_IK_ATTEMPTS, ..IkOptions::default() };
-    let Ok(pre) = planner.ik.solve_accepting(&grasp.base_from_pregrasp, Some(start), &options, |_| true) else {
+    let Ok(pre) = planner.solve_ik(&grasp.base_from_pregrasp, start, &options) else {
         return false;
     };
-    planner.ik.solve_accepting(&grasp.base_from_tool, Some(&pre.q), &options, |_| true).is_ok()
+    planner.ik.solve_accepting(&grasp.base_from_tool, Some(&pre), &options, |_| true).is_ok()
 }
 
 /// Pre-grasp by RRT, then the straight approach along the tool's x axis by IK.
@@ -509,12 +512,16 @@ impl PlannerService for PlannerApi {
             ..GraspOptions::default()
         };
         let start = self.current_positions();
+        let world = req.scene.as_ref().map(|s| self.scene(s)).transpose()?;
         let this = self.clone();
         let check = req.check_reach;
         let (grasps, reach) = blocking(move || {
             let grasps = plan_grasps(&segment, &normal, support.as_ref(), &options)?;
             let reach = if check {
                 let mut planner = lock(&this.shared.planner)?;
+                if let Some(w) = world {
+                    planner.set_world(w);
+                }
                 grasps.iter().map(|g| reachable(&mut planner, g, &start)).collect()
             } else {
                 vec![false; grasps.len()]

@@ -115,10 +115,12 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                     .expect("fit");
             // The best-ranked revolute hypothesis (the supervisor toggles through the rest).
             let revolute = fit.result.hypotheses.iter().find_map(|h| match &h.kind {
-                JointKind::Revolute { axis_direction, .. } => Some((axis_direction, h.evidence.radius_m)),
+                JointKind::Revolute { axis_direction, axis_point_m } => {
+                    Some((axis_direction, axis_point_m, h.evidence.radius_m))
+                }
                 JointKind::Prismatic { .. } => None,
             });
-            let Some((dir, radius)) = revolute else {
+            let Some((dir, point, radius)) = revolute else {
                 println!("{:?} layout {layout}: no revolute model ({} chains)", m.kind, fit.chains);
                 if wheel {
                     fig.wheel_no_model += 1
@@ -147,7 +149,15 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 fig.wheel_axis_deg.push(axis_err);
                 fig.wheel_radius_mm.push(radius_err);
             } else {
-                println!("{:?} layout {layout}: hinge axis {axis_err:.2} deg, {} chains", m.kind, fit.chains);
+                // Where the line lies is not one of the figures, but an arc about the
+                // wrong edge fails however well its direction agrees: printed, not asserted.
+                let from_origin = point - origin_cam.coords;
+                let axis_unit = axis_cam.normalize();
+                let offset_mm = (from_origin - axis_unit * from_origin.dot(&axis_unit)).norm() * 1e3;
+                println!(
+                    "{:?} layout {layout}: hinge axis {axis_err:.2} deg, {offset_mm:.0} mm from the true axis, {} chains",
+                    m.kind, fit.chains
+                );
                 fig.hinge_axis_deg.push(axis_err);
                 if m.kind == MechanismKind::Lever {
                     fig.lever_axis_deg.push(axis_err);

@@ -237,6 +237,7 @@ async fn plan_execute_stream_and_grasps() {
     assert!(!grasps.grasps.is_empty());
     // A box at 0.7 m in front of the right arm: some of its grasps are within reach.
     assert!(grasps.grasps.iter().any(|g| g.reachable), "no reachable grasp");
+    assert!(grasps.grasps.iter().all(|g| g.reachable == g.unreachable_reason.is_empty()), "{grasps:?}");
     assert!(grasps.grasps.iter().all(|g| (0.0..=1.0).contains(&g.quality) && g.opening_m <= 0.09));
 
     // The same grasps with something in the way of each reachable pre-grasp (a 12 cm block
@@ -260,6 +261,7 @@ async fn plan_execute_stream_and_grasps() {
     assert_eq!(blocked.grasps.len(), grasps.grasps.len());
     for (g, b) in grasps.grasps.iter().zip(&blocked.grasps) {
         assert!(!b.reachable, "grasp {} was offered with its pre-grasp inside an obstacle", b.index);
+        assert!(b.unreachable_reason.contains("pre-grasp"), "grasp {}: {:?}", b.index, b.unreachable_reason);
         assert_eq!(g.base_from_pregrasp, b.base_from_pregrasp, "the scene changed the candidates");
     }
     beat.abort();

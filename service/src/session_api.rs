@@ -620,6 +620,7 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
                 position_in_base: Some(wire::vector3(g.position_m)),
                 approach_in_base: Some(wire::vector3(g.approach)),
                 reachable: g.reachable,
+                unreachable_reason: g.unreachable_reason.clone(),
             })
             .collect(),
         chosen_grasp: s.chosen_grasp.map(|i| i as u32),

@@ -448,6 +448,7 @@ impl SessionApi {
                 index = g.index,
                 quality = g.quality,
                 reachable = g.reachable,
+                why = %g.unreachable_reason,
                 family = %g.family,
                 at = ?tool.translation.vector.as_slice(),
                 approach = ?(tool.rotation * NVector3::x()).as_slice(),
@@ -465,6 +466,7 @@ impl SessionApi {
                     position_m: tool.translation.vector.into(),
                     approach: x.into(),
                     reachable: g.reachable,
+                    unreachable_reason: g.unreachable_reason.clone(),
                 }
             })
             .collect();

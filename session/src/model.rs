@@ -211,9 +211,12 @@ pub struct GraspSummary {
     /// Unit approach direction (the tool's x axis), base frame.
     #[serde(default)]
     pub approach: [f64; 3],
-    /// The arm can take it (inverse kinematics of the pre-grasp and the grasp).
+    /// The arm can take the pre-grasp clear of the scene and move straight in to the grasp.
     #[serde(default)]
     pub reachable: bool,
+    /// When not reachable: why.
+    #[serde(default)]
+    pub unreachable_reason: String,
 }
 
 /// The planned motion, as previewed.

@@ -49,6 +49,7 @@ fn grasps() -> Update {
             position_m: [0.7, 0.0, 0.8],
             approach: [1.0, 0.0, 0.0],
             reachable: true,
+            unreachable_reason: String::new(),
         },
         GraspSummary {
             quality: 0.4,
@@ -56,6 +57,7 @@ fn grasps() -> Update {
             position_m: [0.7, 0.1, 0.8],
             approach: [1.0, 0.0, 0.0],
             reachable: true,
+            unreachable_reason: String::new(),
         },
     ])
 }

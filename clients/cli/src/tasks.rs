@@ -900,9 +900,8 @@ impl Supervisor {
             bail!("no grasp candidates: {}", last_event(&s));
         }
         // He picks the best-looking grasp near his grasp point; when the robot cannot
-        // reach it, the next one, through every candidate shown as reachable (that flag is
-        // kinematics only: at the edge of the arm's reach, as the valve is, most of them have
-        // no collision-free pre-grasp).
+        // reach it, the next one, through every candidate shown as reachable (the flag
+        // leaves out the free motion to the pre-grasp, and the motion itself).
         let mut order: Vec<(usize, f64)> = s
             .grasps
             .iter()
@@ -912,7 +911,10 @@ impl Supervisor {
             .map(|(i, g)| (i, g.quality - 4.0 * (v3(g.position_in_base.as_ref()) - grasp.coords).norm()))
             .collect();
         order.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let mut last_try = String::from("no reachable candidate");
+        let mut last_try = match s.grasps.iter().find(|g| !g.reachable) {
+            Some(g) if order.is_empty() => format!("no reachable candidate; the best: {}", g.unreachable_reason),
+            _ => String::from("no reachable candidate"),
+        };
         for &(i, _) in order.iter().take(MANUAL_MAX_GRASP_TRIES) {
             self.act(Action::ChooseGrasp(pb::ChooseGrasp { index: Some(i as u32) }), true).await?;
             let s = self.act(Action::Preview(pb::Empty {}), true).await?;

@@ -397,7 +397,7 @@ export class Panels {
         sw.style.background = g.reachable
           ? new THREE.Color().setHSL(Math.min(Math.max(g.quality, 0), 1) * 0.33, 0.9, 0.5).getStyle()
           : "#6a6f76";
-        li.append(sw, `q ${fmt(g.quality, 2)} · ${g.reachable ? "reachable" : "unreachable"} — ${g.reason}`);
+        li.append(sw, `q ${fmt(g.quality, 2)} · ${g.reachable ? "reachable" : `unreachable (${g.unreachableReason})`} — ${g.reason}`);
         li.title = "click to choose";
         li.addEventListener("click", () =>
           this.cb.send({ case: "chooseGrasp", value: create(ChooseGraspSchema, { index: i }) }),

@@ -13,7 +13,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
 use super::convert;
-use crate::affordance::{AffordanceMotion, AffordanceOptions, affordance_path};
+use crate::affordance::{AffordanceMotion, AffordanceOptions, AffordancePath, affordance_path};
 use crate::error::{PlannerError, Result};
 use crate::execution::{ExecState, Executor, HEARTBEAT_TIMEOUT, HeldJoint, MechanismHold};
 use crate::grasp::{Grasp, GraspOptions, Plane, plan_grasps};
@@ -398,22 +398,81 @@ const PLAN_IK_ATTEMPTS: usize = 1500;
 
 /// Random restarts of the reach check per pose (about 20 ms for a miss in release builds).
 const REACH_IK_ATTEMPTS: usize = 150;
+/// Pre-grasp configurations whose straight approach is tried, by the reach check and by a
+/// plan: past a blocked approach another arm configuration for the same pre-grasp pose often
+/// gets through (elbow up instead of down), but each try costs about a millisecond.
+const REACH_APPROACH_TRIES: usize = 6;
+const PLAN_APPROACH_TRIES: usize = 30;
 
-/// Whether the arm can take the pre-grasp clear of the scene, and the grasp from there
-/// (reachable poses solve in well under a millisecond, so the bound mostly limits the misses).
-/// The grasp itself is kinematics only: the fingers close on the part, which the scene
-/// cloud may still hold. A pre-grasp the arm can only take inside the scene is not offered:
-/// its approach would fail however often it is planned.
-fn reachable(planner: &mut Planner, grasp: &Grasp, start: &[f64]) -> bool {
+/// Whether the arm can take the pre-grasp clear of the scene and move straight in to the
+/// grasp (reachable poses solve in well under a millisecond, so the bound mostly limits the
+/// misses). What is left to planning is the free motion to the pre-grasp. A candidate whose
+/// pre-grasp is boxed in, or whose approach runs the arm into the scene, is not offered: its
+/// plan would fail however often it is asked for. `Err` says why not.
+fn reachable(planner: &mut Planner, grasp: &Grasp, start: &[f64]) -> std::result::Result<(), String> {
     // Bounded by attempts, not time: the same answer on a loaded machine.
     let options = IkOptions { budget: None, max_attempts: REACH_IK_ATTEMPTS, ..IkOptions::default() };
-    let Ok(pre) = planner.solve_ik(&grasp.base_from_pregrasp, start, &options) else {
-        return false;
-    };
-    planner.ik.solve_accepting(&grasp.base_from_tool, Some(&pre), &options, |_| true).is_ok()
+    pregrasp_and_approach(planner, start, grasp, &options, REACH_APPROACH_TRIES).map(|_| ()).map_err(|e| e.to_string())
 }
 
-/// Pre-grasp by RRT, then the straight approach along the tool's x axis by IK.
+/// A pre-grasp configuration clear of the scene, and the straight approach along the tool's
+/// x axis from it to the grasp, each step checked against the scene: the IK's restarts go on
+/// past pre-grasps whose approach is blocked, at most `approach_tries` of them.
+fn pregrasp_and_approach(
+    planner: &mut Planner,
+    start: &[f64],
+    grasp: &Grasp,
+    ik: &IkOptions,
+    approach_tries: usize,
+) -> Result<(Vec<f64>, AffordancePath)> {
+    let checker = planner.checker.clone();
+    let mut approach_ik = planner.ik.clone();
+    let axis = nalgebra::Unit::new_normalize(grasp.base_from_tool.rotation * nalgebra::Vector3::x());
+    let motion = AffordanceMotion::Prismatic {
+        axis_in_base: axis,
+        distance_m: (grasp.base_from_tool.translation.vector - grasp.base_from_pregrasp.translation.vector).norm(),
+    };
+    let (mut tries, mut approach, mut blocked) = (0, None, None);
+    let pre = planner.ik.solve_accepting(&grasp.base_from_pregrasp, Some(start), ik, |q| {
+        if tries >= approach_tries || checker.contact(q).is_some() {
+            return false;
+        }
+        tries += 1;
+        let path = affordance_path(
+            &mut approach_ik,
+            Some(&checker),
+            q,
+            &grasp.base_from_pregrasp,
+            &axis.into_inner(),
+            &motion,
+            &AffordanceOptions::default(),
+        );
+        match path {
+            Ok(p) if p.reachable_fraction >= 1.0 => {
+                approach = Some(p);
+                true
+            }
+            Ok(p) => {
+                blocked = Some(p.stop_reason);
+                false
+            }
+            Err(e) => {
+                blocked = Some(e.to_string());
+                false
+            }
+        }
+    });
+    match (pre, approach, blocked) {
+        (Ok(pre), Some(approach), _) => Ok((pre.q, approach)),
+        (_, _, Some(why)) => Err(PlannerError::NoPlan(format!(
+            "approach to the grasp blocked from each of {tries} pre-grasp configurations, the last: {why}"
+        ))),
+        (Err(e), _, None) => Err(PlannerError::NoPlan(format!("pre-grasp: no configuration clear of the scene ({e})"))),
+        (Ok(_), None, None) => Err(PlannerError::NoPlan("pre-grasp accepted without an approach".into())),
+    }
+}
+
+/// Pre-grasp and its straight approach, then RRT-Connect from `start` to the pre-grasp.
 fn plan_grasp(
     planner: &mut Planner,
     start: &[f64],
@@ -422,26 +481,8 @@ fn plan_grasp(
     rrt: &RrtOptions,
     scale: f64,
 ) -> Result<(Trajectory, PlanStats)> {
-    let q_pre = planner.solve_ik(&grasp.base_from_pregrasp, start, ik)?;
+    let (q_pre, approach) = pregrasp_and_approach(planner, start, grasp, ik, PLAN_APPROACH_TRIES)?;
     let (path, stats) = crate::rrt::plan(&planner.checker, start, &q_pre, rrt)?;
-    let approach_axis = nalgebra::Unit::new_normalize(grasp.base_from_tool.rotation * nalgebra::Vector3::x());
-    let motion = AffordanceMotion::Prismatic {
-        axis_in_base: approach_axis,
-        distance_m: (grasp.base_from_tool.translation.vector - grasp.base_from_pregrasp.translation.vector).norm(),
-    };
-    let checker = planner.checker.clone();
-    let approach = affordance_path(
-        &mut planner.ik,
-        Some(&checker),
-        &q_pre,
-        &grasp.base_from_pregrasp,
-        &approach_axis.into_inner(),
-        &motion,
-        &AffordanceOptions::default(),
-    )?;
-    if approach.reachable_fraction < 1.0 {
-        return Err(PlannerError::NoPlan(format!("approach to the grasp blocked: {}", approach.stop_reason)));
-    }
     let mut waypoints = path;
     waypoints.extend(approach.waypoints.into_iter().skip(1));
     let traj = Trajectory::from_waypoints(&waypoints, &Limits::for_chain(&planner.chain, scale))?;
@@ -524,7 +565,7 @@ impl PlannerService for PlannerApi {
                 }
                 grasps.iter().map(|g| reachable(&mut planner, g, &start)).collect()
             } else {
-                vec![false; grasps.len()]
+                vec![Err(String::new()); grasps.len()]
             };
             Ok((grasps, reach))
         })
@@ -540,7 +581,8 @@ impl PlannerService for PlannerApi {
                 quality: g.quality,
                 reason: g.reason.clone(),
                 family: g.family.to_string(),
-                reachable: reach[i],
+                reachable: reach[i].is_ok(),
+                unreachable_reason: reach[i].clone().err().unwrap_or_default(),
             })
             .collect();
         *lock(&self.shared.grasps)? = grasps;

@@ -39,6 +39,14 @@ pub fn service_config(planner_url: &str, journal: Option<std::path::PathBuf>) ->
 /// Starts the planner (our PR2 in the tasks stance, its mechanisms coupled to the service's
 /// simulator) and the service on ephemeral loopback ports.
 pub async fn stack(journal: Option<std::path::PathBuf>) -> Stack {
+    // With RUST_LOG set, the service's and the planner's logs go to the test's output
+    // (captured, so only a failing test shows them).
+    if std::env::var_os("RUST_LOG").is_some() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_test_writer()
+            .try_init();
+    }
     let planner_listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let planner_url = format!("http://{}", planner_listener.local_addr().unwrap());
     let service = TestServer::with_config(BackendChoice::Cpu, service_config(&planner_url, journal)).await.unwrap();

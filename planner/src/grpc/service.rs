@@ -223,6 +223,7 @@ impl PlannerApi {
                     }
                     let mut last_err = PlannerError::NoPlan("no grasp reachable".into());
                     for i in order {
+                        let ik = IkOptions { rng_seed: pregrasp_seed(i), ..ik.clone() };
                         match plan_grasp(&mut planner, &start, &grasps[i], &ik, &rrt, scale) {
                             Ok((t, s)) => return Ok((t, s, i as u32)),
                             Err(e) => last_err = e,
@@ -396,34 +397,47 @@ fn mechanism_hold(m: &pb::HeldMechanism, motion: Option<&AffordanceMotion>) -> R
 /// release builds).
 const PLAN_IK_ATTEMPTS: usize = 1500;
 
-/// Random restarts of the reach check per pose (about 20 ms for a miss in release builds).
-const REACH_IK_ATTEMPTS: usize = 150;
-/// Pre-grasp configurations whose straight approach is tried, by the reach check and by a
-/// plan: past a blocked approach another arm configuration for the same pre-grasp pose often
-/// gets through (elbow up instead of down), but each try costs about a millisecond.
-const REACH_APPROACH_TRIES: usize = 6;
-const PLAN_APPROACH_TRIES: usize = 30;
+/// Pre-grasp configurations whose straight approach is tried: past a blocked approach
+/// another arm configuration for the same pre-grasp pose often gets through (elbow up instead
+/// of down), but each try costs about a millisecond.
+const APPROACH_TRIES: usize = 30;
 
 /// Whether the arm can take the pre-grasp clear of the scene and move straight in to the
 /// grasp (reachable poses solve in well under a millisecond, so the bound mostly limits the
 /// misses). What is left to planning is the free motion to the pre-grasp. A candidate whose
 /// pre-grasp is boxed in, or whose approach runs the arm into the scene, is not offered: its
 /// plan would fail however often it is asked for. `Err` says why not.
-fn reachable(planner: &mut Planner, grasp: &Grasp, start: &[f64]) -> std::result::Result<(), String> {
+///
+/// The search is a plan's, as many restarts and approach tries: with a tenth of the restarts
+/// the valve, at the edge of the reach, kept 5 of 33 candidates, none of whose turns reached
+/// its goal, while plans found clear pre-grasps for others (a miss costs about 35 ms).
+fn reachable(planner: &mut Planner, index: usize, grasp: &Grasp, start: &[f64]) -> std::result::Result<(), String> {
     // Bounded by attempts, not time: the same answer on a loaded machine.
-    let options = IkOptions { budget: None, max_attempts: REACH_IK_ATTEMPTS, ..IkOptions::default() };
-    pregrasp_and_approach(planner, start, grasp, &options, REACH_APPROACH_TRIES).map(|_| ()).map_err(|e| e.to_string())
+    let options = IkOptions {
+        budget: None,
+        max_attempts: PLAN_IK_ATTEMPTS,
+        rng_seed: pregrasp_seed(index),
+        ..IkOptions::default()
+    };
+    pregrasp_and_approach(planner, start, grasp, &options).map(|_| ()).map_err(|e| e.to_string())
+}
+
+/// The IK restarts of candidate `index`'s pre-grasp are seeded by the candidate, not by the
+/// plan's seed: at the edge of the reach a clear pre-grasp is rare enough that two seeds
+/// disagree, and a plan must find the one the reach check found (the seed still drives the
+/// RRT).
+fn pregrasp_seed(index: usize) -> u64 {
+    1 + index as u64
 }
 
 /// A pre-grasp configuration clear of the scene, and the straight approach along the tool's
 /// x axis from it to the grasp, each step checked against the scene: the IK's restarts go on
-/// past pre-grasps whose approach is blocked, at most `approach_tries` of them.
+/// past pre-grasps whose approach is blocked, at most [`APPROACH_TRIES`] of them.
 fn pregrasp_and_approach(
     planner: &mut Planner,
     start: &[f64],
     grasp: &Grasp,
     ik: &IkOptions,
-    approach_tries: usize,
 ) -> Result<(Vec<f64>, AffordancePath)> {
     let checker = planner.checker.clone();
     let mut approach_ik = planner.ik.clone();
@@ -434,7 +448,7 @@ fn pregrasp_and_approach(
     };
     let (mut tries, mut approach, mut blocked) = (0, None, None);
     let pre = planner.ik.solve_accepting(&grasp.base_from_pregrasp, Some(start), ik, |q| {
-        if tries >= approach_tries || checker.contact(q).is_some() {
+        if tries >= APPROACH_TRIES || checker.contact(q).is_some() {
             return false;
         }
         tries += 1;
@@ -481,7 +495,7 @@ fn plan_grasp(
     rrt: &RrtOptions,
     scale: f64,
 ) -> Result<(Trajectory, PlanStats)> {
-    let (q_pre, approach) = pregrasp_and_approach(planner, start, grasp, ik, PLAN_APPROACH_TRIES)?;
+    let (q_pre, approach) = pregrasp_and_approach(planner, start, grasp, ik)?;
     let (path, stats) = crate::rrt::plan(&planner.checker, start, &q_pre, rrt)?;
     let mut waypoints = path;
     waypoints.extend(approach.waypoints.into_iter().skip(1));
@@ -563,7 +577,7 @@ impl PlannerService for PlannerApi {
                 if let Some(w) = world {
                     planner.set_world(w);
                 }
-                grasps.iter().map(|g| reachable(&mut planner, g, &start)).collect()
+                grasps.iter().enumerate().map(|(i, g)| reachable(&mut planner, i, g, &start)).collect()
             } else {
                 vec![Err(String::new()); grasps.len()]
             };

@@ -439,22 +439,22 @@ fn pregrasp_and_approach(
     grasp: &Grasp,
     ik: &IkOptions,
 ) -> Result<(Vec<f64>, AffordancePath)> {
-    let checker = planner.checker.clone();
     let mut approach_ik = planner.ik.clone();
+    let (solver, checker) = (&mut planner.ik, &planner.checker);
     let axis = nalgebra::Unit::new_normalize(grasp.base_from_tool.rotation * nalgebra::Vector3::x());
     let motion = AffordanceMotion::Prismatic {
         axis_in_base: axis,
         distance_m: (grasp.base_from_tool.translation.vector - grasp.base_from_pregrasp.translation.vector).norm(),
     };
     let (mut tries, mut approach, mut blocked) = (0, None, None);
-    let pre = planner.ik.solve_accepting(&grasp.base_from_pregrasp, Some(start), ik, |q| {
+    let pre = solver.solve_accepting(&grasp.base_from_pregrasp, Some(start), ik, |q| {
         if tries >= APPROACH_TRIES || checker.contact(q).is_some() {
             return false;
         }
         tries += 1;
         let path = affordance_path(
             &mut approach_ik,
-            Some(&checker),
+            Some(checker),
             q,
             &grasp.base_from_pregrasp,
             &axis.into_inner(),

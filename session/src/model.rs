@@ -792,9 +792,9 @@ impl WorldModel {
                 let a = a.validated("affordance")?;
                 self.state.affordance = Some(a);
                 self.invalidate_plan();
-                // Not while paused: the hand may be on the part.
-                let before_motion = matches!(phase, Phase::GraspChosen | Phase::Previewed);
-                if self.state.grasp_picked_by_robot && before_motion && self.state.phase == Phase::GraspChosen {
+                // Not while paused: the hand may be on the part. (From either phase the plan's
+                // invalidation has left GraspChosen.)
+                if self.state.grasp_picked_by_robot && matches!(phase, Phase::GraspChosen | Phase::Previewed) {
                     self.state.chosen_grasp = None;
                     self.state.grasp_picked_by_robot = false;
                     self.state.phase = Phase::GraspsReady;

@@ -6,6 +6,8 @@
 //! then runs in this process and comes back as an update, and the steps the autonomy level
 //! grants the robot follow. The command's answer waits for all of that, so a scripted
 //! supervisor sees the results of each command when it returns; watchers see every step.
+//! Commands are carried out one at a time, in the order they came, except those that stop or
+//! hold the arm, hand over control or change the autonomy level: they act at once.
 //!
 //! Grasps, plans and execution go to the planner service ([`crate::session_robot`]);
 //! without one connected the world model records a fault for them and stays where it is.
@@ -54,6 +56,12 @@ pub struct SessionApi {
     /// again (and not reported again) until the task or the arm's pose changes, so that a
     /// supervisor taking or releasing control does not wait for the same failure each time.
     stalled: Arc<std::sync::Mutex<Option<(AutoStep, WorldState)>>>,
+    /// Held while a command's work and the robot's steps after it run (see [`waits_for_work`]).
+    /// Each step reads the world model, works (a fit, grasps, a plan: seconds) and writes what
+    /// it found; two commands' steps interleaved would each act on what the other is replacing
+    /// (in CI the GUI's `n` was still stepping while the new level's robot accepted, fitted
+    /// and planned: a pick arrived after the preview). Fair: commands queue in arrival order.
+    work: Arc<tokio::sync::Mutex<()>>,
 }
 
 /// How a robot step ended, for [`SessionApi::drive`].
@@ -66,6 +74,21 @@ enum StepOutcome {
     Stalled,
 }
 
+/// Whether a command waits for the work under way (another command's, the robot's steps)
+/// before it is applied. What stops or holds the arm, who has control and the autonomy level
+/// act at once: a supervisor taking autonomy back stops the robot's steps at their next.
+fn waits_for_work(command: &Command) -> bool {
+    !matches!(
+        command,
+        Command::Pause
+            | Command::Resume
+            | Command::Cancel
+            | Command::TakeControl
+            | Command::ReleaseControl
+            | Command::SetAutonomy(_)
+    )
+}
+
 /// What a robot step depends on: the world model less what changes with every command.
 fn step_inputs(state: &WorldState) -> WorldState {
     WorldState { version: 0, controller: None, events: Default::default(), ..state.clone() }
@@ -73,7 +96,7 @@ fn step_inputs(state: &WorldState) -> WorldState {
 
 impl SessionApi {
     pub fn new(session: Session, perception: PerceptionApi, stop: tokio::sync::watch::Receiver<bool>) -> Self {
-        Self { session, perception, stop, robot: None, sim: None, stalled: Arc::default() }
+        Self { session, perception, stop, robot: None, sim: None, stalled: Arc::default(), work: Arc::default() }
     }
 
     /// Grasps, plans and motion through this planner.
@@ -93,7 +116,12 @@ impl SessionApi {
     }
 
     /// Applies the robot-side work a command asks for, then the steps its autonomy grants.
-    async fn carry_out(&self, command: &Command) -> Result<(), ServiceError> {
+    /// `work` is the turn a queued command waited for (see [`waits_for_work`]).
+    async fn carry_out(
+        &self,
+        command: &Command,
+        work: Option<tokio::sync::MutexGuard<'_, ()>>,
+    ) -> Result<(), ServiceError> {
         if matches!(command, Command::StowArm | Command::Jog { .. }) {
             // The arm moves: what was out of its reach may not be any more.
             *self.stalled() = None;
@@ -119,11 +147,16 @@ impl SessionApi {
             // The command answers when the arm is home (or the stow ended otherwise); the
             // world model says how it went.
             Command::StowArm => {
+                // The robot's steps wait for the stow's end by themselves: others' work need
+                // not wait for the arm to get home.
+                drop(work);
                 let (success, reason) = match self.stow().await {
                     Ok(reason) => (true, reason),
                     Err(e) => (false, e.to_string()),
                 };
                 self.session.update(&Update::Stowed { success, reason })?;
+                let _work = self.work.lock().await;
+                return self.drive().await;
             }
             Command::Pause => {
                 if let Some(r) = &self.robot {
@@ -158,6 +191,15 @@ impl SessionApi {
             }
             _ => {}
         }
+        if matches!(command, Command::Pause | Command::Resume | Command::Cancel) {
+            // Paused, executing again or cancelled: the robot has no step of its own to take
+            // (and steps under way see the new phase at their next).
+            return Ok(());
+        }
+        let _work = match work {
+            Some(w) => w,
+            None => self.work.lock().await,
+        };
         self.drive().await
     }
 
@@ -781,9 +823,11 @@ impl SessionService for SessionApi {
     async fn command(&self, req: Request<CommandRequest>) -> Result<Response<CommandResponse>, Status> {
         let req = req.into_inner();
         let command = decode_action(req.action)?;
+        // A queued command is judged against the world its work will act on.
+        let work = if waits_for_work(&command) { Some(self.work.lock().await) } else { None };
         let applied = self.session.command(&req.client_id, &req.command_id, &command).map_err(ServiceError::from)?;
         let duplicate = applied.is_none();
-        if !duplicate && let Err(e) = self.carry_out(&command).await {
+        if !duplicate && let Err(e) = self.carry_out(&command, work).await {
             // The command stands (it is in the world model and the journal); what the robot
             // could not do is said where every watcher sees it.
             tracing::warn!(error = %e, ?command, "carrying out a session command failed");

@@ -7,15 +7,18 @@ use std::time::Duration;
 
 use surrogate_compute::BackendChoice;
 use surrogate_proto::v1::{
-    AutonomyLevel, CommandRequest, Empty, FrameContent, FrameView, GetFrameRequest, GetSceneRequest, GetSceneResponse,
-    JointKind, PixelRect, RgbdFrame, SelectOp, SelectionStep, TaskPhase, WatchRequest, WorldEvent, WorldState,
-    command_request::Action, world_event,
+    AutonomyLevel, CommandRequest, Empty, FrameContent, FrameView, GetFrameRequest, GetSceneRequest, JointKind,
+    PixelRect, SelectOp, SelectionStep, TaskPhase, WatchRequest, WorldEvent, WorldState, command_request::Action,
+    world_event,
 };
 use surrogate_service::server::ServerConfig;
 use surrogate_service::sources::SourceConfig;
 use surrogate_service::sources::sim::SimConfig;
 use surrogate_tests::{TestServer, request};
 use tokio_stream::StreamExt as _;
+
+mod common;
+use common::{latest_frame, rough_rect};
 
 async fn sim_server(journal: Option<std::path::PathBuf>) -> anyhow::Result<TestServer> {
     let config = ServerConfig {
@@ -24,41 +27,6 @@ async fn sim_server(journal: Option<std::path::PathBuf>) -> anyhow::Result<TestS
         ..ServerConfig::default()
     };
     TestServer::with_config(BackendChoice::Cpu, config).await
-}
-
-async fn latest_frame(server: &TestServer) -> anyhow::Result<RgbdFrame> {
-    let view = FrameView { content: FrameContent::Images as i32, include_labels: true, ..FrameView::default() };
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        match server.frames().get_frame(request(GetFrameRequest { frame_id: 0, view: Some(view) })).await {
-            Ok(r) => return r.into_inner().frame.ok_or_else(|| anyhow::anyhow!("no frame")),
-            Err(s) if s.code() == tonic::Code::NotFound && tokio::time::Instant::now() < deadline => {
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-            Err(s) => return Err(s.into()),
-        }
-    }
-}
-
-/// The supervisor's rough rectangle around a mechanism's graspable part (1.5x its box).
-fn rough_rect(frame: &RgbdFrame, scene: &GetSceneResponse, mechanism: &str) -> PixelRect {
-    let ids: Vec<u16> =
-        scene.labels.iter().filter(|l| l.mechanism == mechanism && l.planar_graspable).map(|l| l.id as u16).collect();
-    let labels = frame.labels.as_ref().map(|l| l.data.clone()).unwrap_or_default();
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for i in 0..labels.len() / 2 {
-        if ids.contains(&u16::from_le_bytes([labels[2 * i], labels[2 * i + 1]])) {
-            let (u, v) = ((i % 640) as f64, (i / 640) as f64);
-            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-        }
-    }
-    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, 0.75 * (u1 - u0 + 1.0), 0.75 * (v1 - v0 + 1.0));
-    PixelRect {
-        u_min: (cu - hu).max(0.0),
-        v_min: (cv - hv).max(0.0),
-        u_max: (cu + hu).min(639.0),
-        v_max: (cv + hv).min(479.0),
-    }
 }
 
 struct Supervisor {

@@ -14,10 +14,10 @@ use surrogate_cli::tasks::{Mode, Supervisor, TASKS, Task, TaskReport};
 use surrogate_compute::BackendChoice;
 use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, TaskPhase};
-use surrogate_tests::TestServer;
+use surrogate_tests::{TestServer, request};
 
 mod common;
-use common::{SERIAL, Stack, service_config, stack};
+use common::{SERIAL, Stack, latest_frame, rough_rect, service_config, stack};
 use tokio::net::TcpListener;
 
 async fn supervisor(stack: &Stack, id: &str) -> Supervisor {
@@ -72,6 +72,48 @@ async fn every_task_succeeds_at_the_approve_and_manual_levels() {
     assert!(commands("manual") > commands("approve"));
     let lever_approve = reports.iter().find(|r| r.task == "lever" && r.mode == "approve").unwrap();
     assert!(commands("teleop") > 5 * lever_approve.commands, "teleoperation takes many more commands");
+}
+
+/// Commands sent together are carried out one at a time: grasps planned again while the
+/// supervisor raises the level to approve. The robot's steps at the new level wait for the new
+/// grasps and pick once; interleaved, it would pick from the old list while the new one was
+/// being made (the pick, or the new list, then arrives in a phase that no longer takes it).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn commands_sent_together_are_carried_out_one_at_a_time() {
+    let _serial = SERIAL.lock().await;
+    let stack = stack(None).await;
+    let server = stack.service();
+    let scene = server.simulator().get_scene(request(pb::GetSceneRequest {})).await.unwrap().into_inner();
+    let frame = latest_frame(server).await.unwrap();
+    let mut sup = supervisor(&stack, "alice").await;
+    sup.take_control().await.unwrap();
+    sup.send(Action::SetAutonomy(pb::AutonomyLevel::Suggest as i32)).await.unwrap();
+    let rect = rough_rect(&frame, &scene, "lever");
+    let step = pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(rect), view: None };
+    sup.send(Action::Select(step)).await.unwrap();
+    // At the suggest level the robot fits and plans grasps for the accepted segment.
+    let ready = sup.send(Action::AcceptSegment(pb::Empty {})).await.unwrap();
+    assert_eq!(ready.phase(), TaskPhase::GraspsReady, "{:?}", ready.events.last());
+
+    let command = |id: &str, action: Action| {
+        let mut client = pb::session_service_client::SessionServiceClient::new(server.channel.clone());
+        let req = pb::CommandRequest { client_id: "alice".into(), command_id: id.into(), action: Some(action) };
+        async move { client.command(request(req)).await }
+    };
+    let plan = command("together-1", Action::PlanGrasps(pb::Empty {}));
+    let approve = async {
+        // After the plan's command has been taken.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        command("together-2", Action::SetAutonomy(pb::AutonomyLevel::Approve as i32)).await
+    };
+    let (plan, approve) = tokio::join!(plan, approve);
+    plan.unwrap();
+    approve.unwrap();
+    let done = sup.wait_until(Duration::from_secs(60), |s| s.phase() == TaskPhase::Previewed).await.unwrap();
+    let since: Vec<&str> = done.events.iter().filter(|e| e.version > ready.version).map(|e| e.text.as_str()).collect();
+    assert!(!since.iter().any(|e| e.starts_with("fault")), "{since:#?}");
+    assert_eq!(since.iter().filter(|e| e.ends_with("grasp candidates")).count(), 1, "{since:#?}");
+    assert_eq!(since.iter().filter(|e| e.contains("the robot picked grasp")).count(), 1, "{since:#?}");
 }
 
 fn lever() -> Task {

@@ -35,6 +35,31 @@ async function world(pred, ms, what, page = gui.page) {
 
 const phase = (p) => (s) => s.phase === p;
 
+/**
+ * Clicks a command button once it is enabled. When it stays disabled, the error says what the
+ * page believed (phase, control, connection, its console errors) and what the service's world
+ * model says, so that a failure far from here can be read from the log alone.
+ */
+async function press(page, cmd, ms = 30000, errors = gui.errors) {
+  const button = `button[data-cmd="${cmd}"]`;
+  try {
+    await page.waitForSelector(`${button}:not([disabled])`, { timeout: ms });
+  } catch (e) {
+    const seen = await page.evaluate(() => ({
+      ...document.body.dataset,
+      commandsInFlight: window.__surrogate.commandsInFlight,
+    }));
+    const w = ww.state;
+    const events = w.events.slice(-6).map((x) => `v${x.version} ${x.text}`);
+    throw new Error(
+      `${cmd} stayed disabled for ${ms} ms: the page saw ${JSON.stringify(seen)}; ` +
+        `the service is at v${w.version}, phase ${TaskPhase[w.phase]}, controller ${w.controller}, ` +
+        `last events ${JSON.stringify(events)}; page errors ${JSON.stringify(errors.slice(-5))}`,
+    );
+  }
+  await page.click(button);
+}
+
 /** A rough rectangle (1.5x the part's box on screen) around a mechanism's graspable part. */
 async function roughRect(page, mechanism) {
   const part = await partPoints(c, mechanism);
@@ -68,7 +93,7 @@ async function freshTask(level) {
     await world((s) => s.controller === gui.clientId, 10000, "control");
   }
   if (ww.state.phase !== TaskPhase.IDLE) {
-    await page.click('button[data-cmd="new_task"]');
+    await press(page, "new_task");
     await world(phase(TaskPhase.IDLE), 10000, "a new task");
   }
   if (ww.state.autonomy !== level) {
@@ -319,7 +344,8 @@ async function planOnLever() {
   s = await world(done, 90000, "a plan");
   if (s.phase !== TaskPhase.PREVIEWED) {
     // The robot's pick did not plan: ask again (Plan grasps), as a supervisor would.
-    await page.click('button[data-cmd="plan_grasps"]');
+    console.log(`the robot's plan failed in ${TaskPhase[s.phase]} (${s.events.at(-1)?.text}): Plan grasps again`);
+    await press(page, "plan_grasps");
     s = await world(phase(TaskPhase.PREVIEWED), 90000, "a plan, second try");
   }
   assert.ok(s.plan && s.plan.jointPath.length > 1, "a plan with a joint path");
@@ -334,7 +360,7 @@ test("e: execute, pause, resume and cancel reach the planner's arm", { timeout: 
 
   assert.ok(still(500), "the arm is still before Execute");
   await page.evaluate(() => window.__surrogate.heartbeatTiming(true)); // from here on
-  await page.click('button[data-cmd="execute"]');
+  await press(page, "execute");
   await world(phase(TaskPhase.EXECUTING), 10000, "execution");
   await until(() => moving(300), 10000, "the arm to move");
   await shot(page, "e-executing");

@@ -3,6 +3,7 @@
 
 #![allow(dead_code, reason = "each test binary uses part of it")]
 
+use std::time::Duration;
 use surrogate_compute::BackendChoice;
 use surrogate_planner::grpc::server::{self as planner_server, ServerConfig as PlannerServerConfig};
 use surrogate_planner::grpc::simulator::SimulatorSink;
@@ -12,7 +13,9 @@ use surrogate_planner::{Planner, PlannerConfig};
 use surrogate_service::server::ServerConfig;
 use surrogate_service::sources::SourceConfig;
 use surrogate_service::sources::sim::SimConfig;
-use surrogate_tests::TestServer;
+
+use surrogate_proto::v1::{FrameContent, FrameView, GetFrameRequest, GetSceneResponse, PixelRect, RgbdFrame};
+use surrogate_tests::{TestServer, request};
 use tokio::net::TcpListener;
 
 /// One stack at a time.
@@ -77,5 +80,41 @@ impl Drop for Stack {
         if let Some(tx) = self.planner_stop.take() {
             let _ = tx.send(());
         }
+    }
+}
+
+/// The newest frame with its images and labels (the first takes a moment to render).
+pub async fn latest_frame(server: &TestServer) -> anyhow::Result<RgbdFrame> {
+    let view = FrameView { content: FrameContent::Images as i32, include_labels: true, ..FrameView::default() };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        match server.frames().get_frame(request(GetFrameRequest { frame_id: 0, view: Some(view) })).await {
+            Ok(r) => return r.into_inner().frame.ok_or_else(|| anyhow::anyhow!("no frame")),
+            Err(s) if s.code() == tonic::Code::NotFound && tokio::time::Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            Err(s) => return Err(s.into()),
+        }
+    }
+}
+
+/// The supervisor's rough rectangle around a mechanism's graspable part (1.5x its box).
+pub fn rough_rect(frame: &RgbdFrame, scene: &GetSceneResponse, mechanism: &str) -> PixelRect {
+    let ids: Vec<u16> =
+        scene.labels.iter().filter(|l| l.mechanism == mechanism && l.planar_graspable).map(|l| l.id as u16).collect();
+    let labels = frame.labels.as_ref().map(|l| l.data.clone()).unwrap_or_default();
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for i in 0..labels.len() / 2 {
+        if ids.contains(&u16::from_le_bytes([labels[2 * i], labels[2 * i + 1]])) {
+            let (u, v) = ((i % 640) as f64, (i / 640) as f64);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+    }
+    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, 0.75 * (u1 - u0 + 1.0), 0.75 * (v1 - v0 + 1.0));
+    PixelRect {
+        u_min: (cu - hu).max(0.0),
+        v_min: (cv - hv).max(0.0),
+        u_max: (cu + hu).min(639.0),
+        v_max: (cv + hv).min(479.0),
     }
 }

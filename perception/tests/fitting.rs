@@ -286,17 +286,38 @@ struct Flap {
 }
 
 fn flap(seed: u64, with_points: bool) -> Flap {
+    flap_with(seed, with_points, FlapHinge::AnySide)
+}
+
+/// Where a synthetic flap's hinge is, and whether it shows as an edge.
+#[derive(Clone, Copy, PartialEq)]
+enum FlapHinge {
+    /// Along one long side, which of the two as the seed has it; its edge is seen.
+    AnySide,
+    /// Along the long side farther from the camera (a lid opened towards it), with no edge of
+    /// its own: the busy box's flap and box meet in nearly one colour.
+    FarSideUnseen,
+}
+
+fn flap_with(seed: u64, with_points: bool, hinge: FlapHinge) -> Flap {
     let camera = PinholeCamera::default();
     let mut rng = synthetic::rng(seed);
     let center = Vector3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(0.9..1.1));
     let normal = synthetic::random_direction_near(&-center, 40_f64.to_radians(), &mut rng);
     let helper = synthetic::random_direction_near(&Vector3::x(), 30_f64.to_radians(), &mut rng);
     let u = normal.cross(&helper).normalize();
-    let v = normal.cross(&u);
+    let mut v = normal.cross(&u);
+    if hinge == FlapHinge::FarSideUnseen && (center - v).norm() < (center + v).norm() {
+        // -v towards the hinge: away from the camera.
+        v = -v;
+    }
     let (half_u, half_v) = (0.12, 0.08);
     let hinge_a = center - half_u * u - half_v * v;
     let hinge_b = center + half_u * u - half_v * v;
-    let mut edges = synthetic::line_edge_pixels(&camera, hinge_a, hinge_b, 0.0015, &mut rng);
+    let mut edges = match hinge {
+        FlapHinge::AnySide => synthetic::line_edge_pixels(&camera, hinge_a, hinge_b, 0.0015, &mut rng),
+        FlapHinge::FarSideUnseen => Vec::new(),
+    };
     // The other three sides, as separate edges (corners are junctions in real images).
     let corners = [hinge_b, center + half_u * u + half_v * v, center - half_u * u + half_v * v, hinge_a];
     for w in corners.windows(2) {
@@ -363,6 +384,62 @@ fn flap_hinge_axis_within_five_degrees() {
         max.to_degrees()
     );
     assert!(max <= 5_f64.to_radians());
+}
+
+/// The busy box's flaps: the hinge shows no edge, only the free edge and the sides do. The
+/// segment's far side from the free edge is then the hinge, and ranks first (the farther of
+/// the two edges from the camera); the free edge stays on offer as the other hypothesis.
+#[test]
+fn a_flap_hinge_without_an_edge_is_the_far_side_of_the_segment() {
+    let mut tilted = 0;
+    for seed in 0..40 {
+        let flap = flap_with(42_000 + seed, true, FlapHinge::FarSideUnseen);
+        // A flap facing the camera squarely has its two long edges at one range: nothing tells
+        // its hinge from its free edge in one frame. Opened towards the camera by 15 degrees
+        // or more, the free edge is 4 cm nearer.
+        let c = flap.segment.centroid_m;
+        let hinge_mid = flap.hinge_point + flap.hinge_direction * (c - flap.hinge_point).dot(&flap.hinge_direction);
+        let free_mid = 2.0 * c - hinge_mid;
+        let nearer_m = hinge_mid.norm() - free_mid.norm();
+        if nearer_m < 0.04 {
+            continue;
+        }
+        tilted += 1;
+        let result = fit_joint_models(&flap.chains, &flap.segment, &ModelFitParams::default()).expect("fit");
+        let best = result.best().expect("a hypothesis");
+        assert_eq!(best.evidence.kind, EvidenceKind::HingeOppositeEdge, "seed {seed}: {}", best.description);
+        let JointKind::Revolute { axis_point_m, axis_direction } = best.kind else { panic!("revolute expected") };
+        assert!(angle_between_lines(&axis_direction, &flap.hinge_direction) <= 5_f64.to_radians(), "seed {seed}");
+        let off = |p: &Vector3<f64>| {
+            let r = p - flap.hinge_point;
+            (r - flap.hinge_direction * r.dot(&flap.hinge_direction)).norm()
+        };
+        // The segment's points reach the hinge within their spacing (8 mm).
+        assert!(off(&axis_point_m) < 0.012, "seed {seed}: hinge {:.3} m off", off(&axis_point_m));
+        // Grasped at the free edge, pulled towards the camera.
+        assert!(
+            (off(&best.grasp_point_m) - 0.16).abs() < 0.015,
+            "seed {seed}: grasp {:.3} m",
+            off(&best.grasp_point_m)
+        );
+        assert!(best.force_direction.dot(&best.grasp_point_m) < 0.0);
+        // The edge seen, as a hinge, is the supervisor's other choice.
+        let seen =
+            result.hypotheses.iter().filter(|h| h.evidence.kind == EvidenceKind::HingeLine).find_map(|h| {
+                match h.kind {
+                    JointKind::Revolute { axis_point_m, axis_direction }
+                        if angle_between_lines(&axis_direction, &flap.hinge_direction) <= 5_f64.to_radians() =>
+                    {
+                        Some((axis_point_m, h.score))
+                    }
+                    _ => None,
+                }
+            });
+        let (free, score) = seen.expect("the free edge as a hinge");
+        assert!(score < best.score);
+        assert!((off(&free) - 0.16).abs() < 0.015, "seed {seed}: free edge {:.3} m from the hinge", off(&free));
+    }
+    assert!(tilted >= 10, "only {tilted} tilted flaps");
 }
 
 #[test]

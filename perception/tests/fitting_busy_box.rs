@@ -33,6 +33,9 @@ struct Figures {
     lever_axis_deg: Vec<f64>,
     flap_axis_deg: Vec<f64>,
     hinge_no_model: usize,
+    /// How far the hinge line lies from the true axis, for the cases whose direction is
+    /// within 5 degrees.
+    hinge_offset_mm: Vec<f64>,
     skipped: usize,
 }
 
@@ -150,7 +153,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 fig.wheel_radius_mm.push(radius_err);
             } else {
                 // Where the line lies is not one of the figures, but an arc about the
-                // wrong edge fails however well its direction agrees: printed, not asserted.
+                // wrong edge fails however well its direction agrees.
                 let from_origin = point - origin_cam.coords;
                 let axis_unit = axis_cam.normalize();
                 let offset_mm = (from_origin - axis_unit * from_origin.dot(&axis_unit)).norm() * 1e3;
@@ -159,6 +162,9 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                     m.kind, fit.chains
                 );
                 fig.hinge_axis_deg.push(axis_err);
+                if axis_err <= 5.0 {
+                    fig.hinge_offset_mm.push(offset_mm);
+                }
                 if m.kind == MechanismKind::Lever {
                     fig.lever_axis_deg.push(axis_err);
                 } else {
@@ -231,12 +237,19 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
     // Each case, not only the median: a hinge 90 degrees off or none at all counts as a miss.
-    // 18 of 24 at the time of writing: three flaps seen as thin strips (nearly edge-on, or
-    // small) are taken for lever bars, and three get no model (no straight boundary edge
-    // survives edge linking: outlines that turn corners, or ragged ones).
+    // 18 of 24 at the time of writing. Five flaps are opened 0.37-0.68 rad, about the camera's
+    // own depression: seen nearly edge-on, the lid is a sliver of 144-345 pixels, taken for a
+    // lever bar (three) or without a straight boundary edge (two). The sixth miss, opened
+    // 1.54 rad, is one plane with the box's back wall and shows no straight boundary edge.
     let within = fig.hinge_axis_deg.iter().filter(|&&e| e <= 5.0).count();
     let cases = fig.hinge_axis_deg.len() + fig.hinge_no_model;
     assert!(within * 4 >= cases * 3, "hinge axes within 5 deg in {within} of {cases} cases");
+    // And on the hinge, not on the free edge (the busy box's flaps show no hinge edge: 208-236
+    // mm off before the segment's far side was offered). 74 mm at the time of writing: a lid
+    // opened near 90 degrees is one plane with the box's back wall, whose top 6-7 cm the
+    // segment takes in.
+    let worst = fig.hinge_offset_mm.iter().copied().fold(0.0, f64::max);
+    assert!(worst <= 80.0, "a hinge line {worst:.0} mm from the true axis");
 }
 
 #[test]

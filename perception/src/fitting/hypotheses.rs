@@ -7,7 +7,10 @@
 //! term. Chains that agree on one circle (a rim broken into pieces) are refitted together.
 //!
 //! Straight edges (flaps, levers, drawers): a long straight edge lying in the segment's plane
-//! along its boundary suggests a hinge; along an elongated segment it suggests a lever bar
+//! along its boundary suggests a hinge there, or on the segment's far side from it (the edge
+//! seen is often the free edge: a hinge where lid and box meet in one colour shows none); the
+//! farther of the two from the camera ranks first, as for a flap opened towards the viewer.
+//! Along an elongated segment a straight edge suggests a lever bar
 //! rotating about the segment normal at one end; any such edge also supports a drawer pull
 //! along the segment normal. A single frame cannot tell these apart, so all are offered, ranked,
 //! for the supervisor to toggle through (thesis 3.5).
@@ -139,6 +142,14 @@ pub struct ModelFitParams {
     pub lever_min_aspect: f64,
     /// Score multipliers of the straight-edge hypotheses relative to circles (1.0).
     pub hinge_prior: f64,
+    /// Further multiplier of a hinge on the segment's far side from a boundary edge (its
+    /// place comes from the segment's extent, not from an edge).
+    pub opposite_edge_prior: f64,
+    /// Multiplier of the hinge hypothesis on the nearer (to the camera) of a segment's two
+    /// opposite edges: a flap that opens towards the viewer brings its free edge nearer, so
+    /// the farther edge is the likelier hinge (a lid hinged at the back, a door hinged at the
+    /// bottom). Applied when the two differ in range by more than `boundary_margin_m`.
+    pub near_hinge_factor: f64,
     pub lever_prior: f64,
     pub prismatic_prior: f64,
     /// Circles or lines closer than these are one feature and are refitted together.
@@ -172,6 +183,8 @@ impl Default for ModelFitParams {
             min_boundary_distance_fraction: 0.2,
             lever_min_aspect: 2.5,
             hinge_prior: 0.9,
+            opposite_edge_prior: 0.9,
+            near_hinge_factor: 0.8,
             lever_prior: 0.9,
             prismatic_prior: 0.7,
             merge_angle_rad: 5_f64.to_radians(),
@@ -207,6 +220,8 @@ impl ModelFitParams {
         }
         for (name, value) in [
             ("hinge_prior", self.hinge_prior),
+            ("opposite_edge_prior", self.opposite_edge_prior),
+            ("near_hinge_factor", self.near_hinge_factor),
             ("lever_prior", self.lever_prior),
             ("prismatic_prior", self.prismatic_prior),
             ("max_boundary_outside_fraction", self.max_boundary_outside_fraction),
@@ -268,6 +283,10 @@ pub enum EvidenceKind {
     Circle { method: CircleMethod, plane_source: PlaneSource },
     /// A straight boundary edge taken as a hinge (flap).
     HingeLine,
+    /// The segment's far side from a straight boundary edge, taken as the hinge: the edge seen
+    /// is then the free edge (a flap's hinge often shows no edge: lid and box meet in one
+    /// colour). Its place comes from the segment's extent, not from an edge of its own.
+    HingeOppositeEdge,
     /// A straight edge along an elongated segment (lever bar).
     LeverLine,
     /// Straight in-plane edges of a front face (drawer).
@@ -524,8 +543,9 @@ pub fn fit_joint_models(
     let kind_rank = |h: &JointHypothesis| match h.evidence.kind {
         EvidenceKind::Circle { .. } => 0,
         EvidenceKind::HingeLine => 1,
-        EvidenceKind::LeverLine => 2,
-        EvidenceKind::FrontFace => 3,
+        EvidenceKind::HingeOppositeEdge => 2,
+        EvidenceKind::LeverLine => 3,
+        EvidenceKind::FrontFace => 4,
     };
     hypotheses.sort_by(|a, b| {
         b.score
@@ -763,8 +783,10 @@ struct Layout {
     across_extent_m: f64,
     /// Across coordinate of the middle of the segment.
     across_mid_m: f64,
-    /// Grasp point for a hinge.
+    /// Grasp point for a hinge: the middle of the far edge.
     hinge_grasp_m: Vector3<f64>,
+    /// The middle of the near edge (along the line): the grasp when the far edge is the hinge.
+    near_edge_m: Vector3<f64>,
     /// `Some` when segment points measured it.
     aspect: Option<f64>,
 }
@@ -793,9 +815,13 @@ fn layout(ctx: &Context, line: &LineFit) -> Layout {
             // Middle of the far edge: among the points within a margin of the farthest extent,
             // the one nearest the middle along the line.
             let mut grasp = (line.point_m, f64::INFINITY);
+            let mut near = (line.point_m, f64::INFINITY);
             for (q, &(t, s)) in points.iter().zip(&coords) {
                 if s * sign >= s_max - p.boundary_margin_m && (t - along_mid_m).abs() < grasp.1 {
                     grasp = (*q, (t - along_mid_m).abs());
+                }
+                if s * sign <= s_min + p.boundary_margin_m && (t - along_mid_m).abs() < near.1 {
+                    near = (*q, (t - along_mid_m).abs());
                 }
             }
             let across = (s_max - s_min).max(1e-9);
@@ -808,6 +834,7 @@ fn layout(ctx: &Context, line: &LineFit) -> Layout {
                 across_extent_m: across,
                 across_mid_m: 0.5 * (s_min + s_max),
                 hinge_grasp_m: grasp.0,
+                near_edge_m: near.0,
                 aspect: Some((t_max - t_min) / across),
             }
         }
@@ -826,6 +853,7 @@ fn layout(ctx: &Context, line: &LineFit) -> Layout {
                 // The centroid mirrored away from the hinge: the middle of the far edge of a
                 // rectangle hinged along one side.
                 hinge_grasp_m: ctx.segment.centroid_m + side * s_c.abs(),
+                near_edge_m: line.point_m + line.direction * t_c,
                 aspect: None,
             }
         }
@@ -860,26 +888,52 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
         let mut supports_front = false;
         if lay.on_boundary && lay.aspect.is_none_or(|a| a < p.lever_min_aspect) {
             supports_front = true;
+            // The edge seen and the segment's far side are the two places for the hinge.
             let axis_point = 0.5 * (line.start_m + line.end_m);
-            let grasp = lay.hinge_grasp_m;
-            let mut force = line.direction.cross(&(grasp - axis_point));
-            force = force.try_normalize(1e-12).unwrap_or(ctx.normal);
-            if force.dot(&grasp) > 0.0 {
-                force = -force;
-            }
+            let far_side = lay.hinge_grasp_m;
+            let (near_factor, far_factor) = match axis_point.norm() - far_side.norm() {
+                d if d < -p.boundary_margin_m => (p.near_hinge_factor, 1.0),
+                d if d > p.boundary_margin_m => (1.0, p.near_hinge_factor),
+                _ => (1.0, 1.0),
+            };
+            let hinge = |axis_point: Vector3<f64>, grasp: Vector3<f64>| {
+                let force = line.direction.cross(&(grasp - axis_point)).try_normalize(1e-12).unwrap_or(ctx.normal);
+                // Towards the camera: the flap is opened towards the viewer.
+                if force.dot(&grasp) > 0.0 { -force } else { force }
+            };
             out.push(JointHypothesis {
                 kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
-                grasp_point_m: grasp,
-                force_direction: force,
+                grasp_point_m: far_side,
+                force_direction: hinge(axis_point, far_side),
                 standard_error: StandardError {
                     direction_rad: line.direction_std_rad,
                     position_m: line.rms_m / (line.n_points as f64).sqrt(),
                     radius_m: None,
                 },
-                score: quality * p.hinge_prior,
+                score: quality * p.hinge_prior * near_factor,
                 evidence: evidence(EvidenceKind::HingeLine, angle_between_lines(&line.direction, &ctx.normal)),
                 description: format!(
                     "revolute (flap hinge): straight boundary edge {:.3} m long, grasp {:.3} m from the hinge",
+                    line.length_m, lay.far_offset_m
+                ),
+            });
+            out.push(JointHypothesis {
+                kind: JointKind::Revolute { axis_point_m: far_side, axis_direction: line.direction },
+                grasp_point_m: lay.near_edge_m,
+                force_direction: hinge(far_side, lay.near_edge_m),
+                standard_error: StandardError {
+                    direction_rad: line.direction_std_rad,
+                    // Where the segment ends, within the boundary margin.
+                    position_m: p.boundary_margin_m,
+                    radius_m: None,
+                },
+                score: quality * p.hinge_prior * p.opposite_edge_prior * far_factor,
+                evidence: evidence(
+                    EvidenceKind::HingeOppositeEdge,
+                    angle_between_lines(&line.direction, &ctx.normal),
+                ),
+                description: format!(
+                    "revolute (flap hinge): the segment's far side from a straight edge {:.3} m long (the free edge), grasp {:.3} m from the hinge",
                     line.length_m, lay.far_offset_m
                 ),
             });

@@ -2,13 +2,15 @@
 //! busy box: Select, SuggestSegments, StepSuggestion, FitJointModel and
 //! TrackSegment against the simulator's ground truth, plus their errors.
 
+#![allow(clippy::unwrap_used, reason = "tests: a failed expectation should panic")]
+
 use std::time::Duration;
 
 use surrogate_compute::BackendChoice;
 use surrogate_proto::v1::{
-    AnimateRequest, FitJointModelRequest, FrameContent, FrameView, GetFrameRequest, GetSceneRequest, GetSceneResponse,
-    JointAnimation, JointClass, JointKind, JointTrajectory, LinearMotion, PixelRect, RgbdFrame, SelectOp,
-    SelectRequest, StepSuggestionRequest, SuggestSegmentsRequest, TrackSegmentRequest, TrackState, joint_trajectory,
+    AnimateRequest, FitJointModelRequest, GetSceneRequest, GetSceneResponse, JointAnimation, JointClass, JointKind,
+    JointTrajectory, LinearMotion, PixelRect, RgbdFrame, SelectOp, SelectRequest, StepSuggestionRequest,
+    SuggestSegmentsRequest, TrackSegmentRequest, TrackState, joint_trajectory,
 };
 use surrogate_service::server::ServerConfig;
 use surrogate_service::sources::SourceConfig;
@@ -16,32 +18,15 @@ use surrogate_service::sources::sim::SimConfig;
 use surrogate_tests::{TestServer, request};
 use tokio_stream::StreamExt as _;
 
+mod common;
+use common::{latest_frame, rough_rect_around};
+
 async fn sim_server(rate_hz: f64) -> anyhow::Result<TestServer> {
     let config = ServerConfig {
         source: SourceConfig::Sim(SimConfig { seed: 11, rate_hz, ..SimConfig::default() }),
         ..ServerConfig::default()
     };
     TestServer::with_config(BackendChoice::Cpu, config).await
-}
-
-/// The latest frame with labels and truth, once one has arrived.
-async fn latest_frame(server: &TestServer) -> anyhow::Result<RgbdFrame> {
-    let view = FrameView {
-        content: FrameContent::Images as i32,
-        include_labels: true,
-        include_truth: true,
-        ..FrameView::default()
-    };
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        match server.frames().get_frame(request(GetFrameRequest { frame_id: 0, view: Some(view) })).await {
-            Ok(r) => return r.into_inner().frame.ok_or_else(|| anyhow::anyhow!("no frame")),
-            Err(s) if s.code() == tonic::Code::NotFound && tokio::time::Instant::now() < deadline => {
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-            Err(s) => return Err(s.into()),
-        }
-    }
 }
 
 /// Pixels (with depth) whose label is a planar-graspable part of `mechanism`.
@@ -58,25 +43,6 @@ fn part_pixels(frame: &RgbdFrame, scene: &GetSceneResponse, mechanism: &str) -> 
         })
         .map(|i| i as u32)
         .collect()
-}
-
-/// The pixels' bounding box grown 1.5x about its centre: the supervisor's rough rectangle.
-fn rough_rect(pixels: &[u32], width: u32) -> PixelRect {
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for &i in pixels {
-        let (u, v) = ((i % width) as f64, (i / width) as f64);
-        u0 = u0.min(u);
-        v0 = v0.min(v);
-        u1 = u1.max(u);
-        v1 = v1.max(v);
-    }
-    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, 0.75 * (u1 - u0 + 1.0), 0.75 * (v1 - v0 + 1.0));
-    PixelRect {
-        u_min: (cu - hu).max(0.0),
-        v_min: (cv - hv).max(0.0),
-        u_max: (cu + hu).min(639.0),
-        v_max: (cv + hv).min(479.0),
-    }
 }
 
 fn iou(a: &[u32], b: &[u32]) -> f64 {
@@ -108,7 +74,7 @@ async fn select_suggest_fit_and_track_on_the_busy_box() -> anyhow::Result<()> {
             selection_id: 0,
             frame_id: frame.frame_id,
             op: SelectOp::Add as i32,
-            rect: Some(rough_rect(&truth, 640)),
+            rect: Some(rough_rect_around(&truth, 640)),
             view: None,
         }))
         .await?
@@ -159,7 +125,7 @@ async fn select_suggest_fit_and_track_on_the_busy_box() -> anyhow::Result<()> {
             selection_id: 0,
             frame_id: frame.frame_id,
             op: SelectOp::Add as i32,
-            rect: Some(rough_rect(&lever_truth, 640)),
+            rect: Some(rough_rect_around(&lever_truth, 640)),
             view: None,
         }))
         .await?
@@ -250,7 +216,7 @@ async fn the_valve_wheel_gives_a_revolute_axis_along_its_true_axis() -> anyhow::
             selection_id: 0,
             frame_id: frame.frame_id,
             op: SelectOp::Add as i32,
-            rect: Some(rough_rect(&valve_truth, 640)),
+            rect: Some(rough_rect_around(&valve_truth, 640)),
             view: None,
         }))
         .await?

@@ -83,9 +83,14 @@ impl Drop for Stack {
     }
 }
 
-/// The newest frame with its images and labels (the first takes a moment to render).
+/// The newest frame with its images, labels and truth (the first takes a moment to render).
 pub async fn latest_frame(server: &TestServer) -> anyhow::Result<RgbdFrame> {
-    let view = FrameView { content: FrameContent::Images as i32, include_labels: true, ..FrameView::default() };
+    let view = FrameView {
+        content: FrameContent::Images as i32,
+        include_labels: true,
+        include_truth: true,
+        ..FrameView::default()
+    };
     let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
     loop {
         match server.frames().get_frame(request(GetFrameRequest { frame_id: 0, view: Some(view) })).await {
@@ -103,12 +108,19 @@ pub fn rough_rect(frame: &RgbdFrame, scene: &GetSceneResponse, mechanism: &str) 
     let ids: Vec<u16> =
         scene.labels.iter().filter(|l| l.mechanism == mechanism && l.planar_graspable).map(|l| l.id as u16).collect();
     let labels = frame.labels.as_ref().map(|l| l.data.clone()).unwrap_or_default();
+    let pixels: Vec<u32> = (0..labels.len() / 2)
+        .filter(|&i| ids.contains(&u16::from_le_bytes([labels[2 * i], labels[2 * i + 1]])))
+        .map(|i| i as u32)
+        .collect();
+    rough_rect_around(&pixels, 640)
+}
+
+/// The pixels' bounding box grown 1.5x about its centre: the supervisor's rough rectangle.
+pub fn rough_rect_around(pixels: &[u32], width: u32) -> PixelRect {
     let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for i in 0..labels.len() / 2 {
-        if ids.contains(&u16::from_le_bytes([labels[2 * i], labels[2 * i + 1]])) {
-            let (u, v) = ((i % 640) as f64, (i / 640) as f64);
-            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-        }
+    for &i in pixels {
+        let (u, v) = ((i % width) as f64, (i / width) as f64);
+        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
     }
     let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, 0.75 * (u1 - u0 + 1.0), 0.75 * (v1 - v0 + 1.0));
     PixelRect {

@@ -7,7 +7,8 @@
 //! grants the robot follow. The command's answer waits for all of that, so a scripted
 //! supervisor sees the results of each command when it returns; watchers see every step.
 //! Commands are carried out one at a time, in the order they came, except those that stop or
-//! hold the arm, hand over control or change the autonomy level: they act at once.
+//! hold the arm, hand over control or change the autonomy level: they act at once. A command
+//! taken is carried out to the end even when its caller stops waiting.
 //!
 //! Grasps, plans and execution go to the planner service ([`crate::session_robot`]);
 //! without one connected the world model records a fault for them and stays where it is.
@@ -120,7 +121,7 @@ impl SessionApi {
     async fn carry_out(
         &self,
         command: &Command,
-        work: Option<tokio::sync::MutexGuard<'_, ()>>,
+        work: Option<tokio::sync::OwnedMutexGuard<()>>,
     ) -> Result<(), ServiceError> {
         if matches!(command, Command::StowArm | Command::Jog { .. }) {
             // The arm moves: what was out of its reach may not be any more.
@@ -198,7 +199,7 @@ impl SessionApi {
         }
         let _work = match work {
             Some(w) => w,
-            None => self.work.lock().await,
+            None => self.work.clone().lock_owned().await,
         };
         self.drive().await
     }
@@ -824,14 +825,22 @@ impl SessionService for SessionApi {
         let req = req.into_inner();
         let command = decode_action(req.action)?;
         // A queued command is judged against the world its work will act on.
-        let work = if waits_for_work(&command) { Some(self.work.lock().await) } else { None };
+        let work = if waits_for_work(&command) { Some(self.work.clone().lock_owned().await) } else { None };
         let applied = self.session.command(&req.client_id, &req.command_id, &command).map_err(ServiceError::from)?;
         let duplicate = applied.is_none();
-        if !duplicate && let Err(e) = self.carry_out(&command, work).await {
-            // The command stands (it is in the world model and the journal); what the robot
-            // could not do is said where every watcher sees it.
-            tracing::warn!(error = %e, ?command, "carrying out a session command failed");
-            self.session.update(&Update::Fault(e.to_string())).map_err(ServiceError::from)?;
+        if !duplicate {
+            // The command stands (it is in the world model and the journal): its work runs to
+            // the end even when the caller stops waiting (a deadline, a closed tab), and what
+            // the robot could not do is said where every watcher sees it.
+            let this = self.clone();
+            let carried = tokio::spawn(async move {
+                if let Err(e) = this.carry_out(&command, work).await {
+                    tracing::warn!(error = %e, ?command, "carrying out a session command failed");
+                    this.session.update(&Update::Fault(e.to_string()))?;
+                }
+                Ok::<(), ServiceError>(())
+            });
+            carried.await.map_err(|e| Status::internal(format!("carrying out the command failed: {e}")))??;
         }
         let state = self.session.snapshot();
         Ok(Response::new(CommandResponse { version: state.version, duplicate, phase: phase(state.phase) as i32 }))

@@ -83,18 +83,7 @@ async fn commands_sent_together_are_carried_out_one_at_a_time() {
     let _serial = SERIAL.lock().await;
     let stack = stack(None).await;
     let server = stack.service();
-    let scene = server.simulator().get_scene(request(pb::GetSceneRequest {})).await.unwrap().into_inner();
-    let frame = latest_frame(server).await.unwrap();
-    let mut sup = supervisor(&stack, "alice").await;
-    sup.take_control().await.unwrap();
-    sup.send(Action::SetAutonomy(pb::AutonomyLevel::Suggest as i32)).await.unwrap();
-    let rect = rough_rect(&frame, &scene, "lever");
-    let step = pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(rect), view: None };
-    sup.send(Action::Select(step)).await.unwrap();
-    // At the suggest level the robot fits and plans grasps for the accepted segment.
-    let ready = sup.send(Action::AcceptSegment(pb::Empty {})).await.unwrap();
-    assert_eq!(ready.phase(), TaskPhase::GraspsReady, "{:?}", ready.events.last());
-
+    let (mut sup, ready) = lever_grasps_ready(&stack).await;
     let command = |id: &str, action: Action| {
         let mut client = pb::session_service_client::SessionServiceClient::new(server.channel.clone());
         let req = pb::CommandRequest { client_id: "alice".into(), command_id: id.into(), action: Some(action) };
@@ -114,6 +103,45 @@ async fn commands_sent_together_are_carried_out_one_at_a_time() {
     assert!(!since.iter().any(|e| e.starts_with("fault")), "{since:#?}");
     assert_eq!(since.iter().filter(|e| e.ends_with("grasp candidates")).count(), 1, "{since:#?}");
     assert_eq!(since.iter().filter(|e| e.contains("the robot picked grasp")).count(), 1, "{since:#?}");
+}
+
+/// A command's work runs to its end when its caller stops waiting (a deadline passed, a tab
+/// closed): the world model has taken the command, and every watcher sees what came of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_command_is_carried_out_after_its_caller_stops_waiting() {
+    let _serial = SERIAL.lock().await;
+    let stack = stack(None).await;
+    let (mut sup, ready) = lever_grasps_ready(&stack).await;
+    let mut client = pb::session_service_client::SessionServiceClient::new(stack.service().channel.clone());
+    let mut req = tonic::Request::new(pb::CommandRequest {
+        client_id: "alice".into(),
+        command_id: "short-deadline".into(),
+        action: Some(Action::PlanGrasps(pb::Empty {})),
+    });
+    // Planning grasps with the reach check takes seconds; the caller gives up much sooner.
+    req.set_timeout(Duration::from_millis(150));
+    let err = client.command(req).await.unwrap_err();
+    assert!(matches!(err.code(), tonic::Code::DeadlineExceeded | tonic::Code::Cancelled), "{err:?}");
+    let planned =
+        |s: &pb::WorldState| s.events.iter().any(|e| e.version > ready.version && e.text.ends_with("grasp candidates"));
+    let done = sup.wait_until(Duration::from_secs(60), planned).await.unwrap();
+    assert_eq!(done.phase(), TaskPhase::GraspsReady, "{:?}", done.events.last());
+}
+
+/// The lever's grasps at the suggest level, planned by the robot for the accepted segment.
+async fn lever_grasps_ready(stack: &Stack) -> (Supervisor, pb::WorldState) {
+    let server = stack.service();
+    let scene = server.simulator().get_scene(request(pb::GetSceneRequest {})).await.unwrap().into_inner();
+    let frame = latest_frame(server).await.unwrap();
+    let mut sup = supervisor(stack, "alice").await;
+    sup.take_control().await.unwrap();
+    sup.send(Action::SetAutonomy(pb::AutonomyLevel::Suggest as i32)).await.unwrap();
+    let rect = rough_rect(&frame, &scene, "lever");
+    let step = pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(rect), view: None };
+    sup.send(Action::Select(step)).await.unwrap();
+    let ready = sup.send(Action::AcceptSegment(pb::Empty {})).await.unwrap();
+    assert_eq!(ready.phase(), TaskPhase::GraspsReady, "{:?}", ready.events.last());
+    (sup, ready)
 }
 
 fn lever() -> Task {

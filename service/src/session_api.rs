@@ -60,8 +60,8 @@ pub struct SessionApi {
     /// Held while a command's work and the robot's steps after it run (see [`waits_for_work`]).
     /// Each step reads the world model, works (a fit, grasps, a plan: seconds) and writes what
     /// it found; two commands' steps interleaved would each act on what the other is replacing
-    /// (in CI the GUI's `n` was still stepping while the new level's robot accepted, fitted
-    /// and planned: a pick arrived after the preview). Fair: commands queue in arrival order.
+    /// (a GUI's rectangle still under way when the level went to approve: both ran the robot's
+    /// steps, and a pick arrived after the preview). Fair: commands queue in arrival order.
     work: Arc<tokio::sync::Mutex<()>>,
 }
 

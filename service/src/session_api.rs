@@ -824,8 +824,11 @@ impl SessionService for SessionApi {
     async fn command(&self, req: Request<CommandRequest>) -> Result<Response<CommandResponse>, Status> {
         let req = req.into_inner();
         let command = decode_action(req.action)?;
-        // A queued command is judged against the world its work will act on.
-        let work = if waits_for_work(&command) { Some(self.work.clone().lock_owned().await) } else { None };
+        // A queued command is judged against the world its work will act on. One from a client
+        // without control is refused at once: nothing under way can give it control.
+        let holds_control = self.session.snapshot().controller.as_deref() == Some(req.client_id.as_str());
+        let work =
+            if waits_for_work(&command) && holds_control { Some(self.work.clone().lock_owned().await) } else { None };
         let applied = self.session.command(&req.client_id, &req.command_id, &command).map_err(ServiceError::from)?;
         let duplicate = applied.is_none();
         if !duplicate {

@@ -128,6 +128,32 @@ async fn a_command_is_carried_out_after_its_caller_stops_waiting() {
     assert_eq!(done.phase(), TaskPhase::GraspsReady, "{:?}", done.events.last());
 }
 
+/// A client without control is refused at once, not after the work under way: a watcher's key
+/// press answers while the controller's grasps are still being planned.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_client_without_control_is_refused_while_work_is_under_way() {
+    let _serial = SERIAL.lock().await;
+    let stack = stack(None).await;
+    let (_sup, _ready) = lever_grasps_ready(&stack).await;
+    let client = || pb::session_service_client::SessionServiceClient::new(stack.service().channel.clone());
+    let req = |who: &str, id: &str, action: Action| {
+        request(pb::CommandRequest { client_id: who.into(), command_id: id.into(), action: Some(action) })
+    };
+    let (mut alice, mut bob) = (client(), client());
+    let plan = alice.command(req("alice", "plan-again", Action::PlanGrasps(pb::Empty {})));
+    tokio::pin!(plan);
+    let refused = async {
+        // After Alice's command has been taken.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        bob.command(req("bob", "bob-1", Action::NextSuggestion(pb::Empty {}))).await
+    };
+    tokio::select! {
+        r = &mut plan => panic!("the plan answered before the refusal: {r:?}"),
+        r = refused => assert_eq!(r.unwrap_err().code(), tonic::Code::PermissionDenied),
+    }
+    plan.await.unwrap();
+}
+
 /// The lever's grasps at the suggest level, planned by the robot for the accepted segment.
 async fn lever_grasps_ready(stack: &Stack) -> (Supervisor, pb::WorldState) {
     let server = stack.service();

@@ -234,6 +234,8 @@ pub struct Supervisor {
     counted: u32,
     latest: watch::Receiver<Option<pb::WorldState>>,
     heartbeat: Option<tokio::task::JoinHandle<()>>,
+    /// Why the robot refused the last joint step (teleoperation), for a report that gets stuck.
+    last_refusal: String,
 }
 
 fn v3(v: Option<&pb::Vector3>) -> Vector3<f64> {
@@ -342,6 +344,7 @@ impl Supervisor {
             counted: 0,
             latest: rx,
             heartbeat: None,
+            last_refusal: String::new(),
         })
     }
 
@@ -796,12 +799,16 @@ impl Supervisor {
             }
             let hold = holding.then_some(holding_at);
             let mut steps = Vec::new();
-            if !self.staircase(&mut q, target, TELEOP_MAX_STEP_RAD, hold, &mut steps).await? {
+            if !self.staircase(&mut q, target, TELEOP_MAX_STEP_RAD, TELEOP_MIN_STEP_RAD, hold, &mut steps).await? {
                 // Cornered: he backs off the way he came and follows every waypoint since the
                 // last target on a fine staircase, which keeps to the planned path.
                 for &(j, step) in steps.iter().rev() {
                     if !self.jog_joint(j, -step, hold).await? {
-                        bail!("stuck at waypoint {k} after {} commands: backing off collides", self.counted);
+                        bail!(
+                            "stuck at waypoint {k} after {} commands: backing off collides (last: {})",
+                            self.counted,
+                            self.last_refusal
+                        );
                     }
                     q[j] -= step;
                 }
@@ -813,10 +820,18 @@ impl Supervisor {
                     for piece in 1..=pieces {
                         let t = piece as f64 / pieces as f64;
                         let via: Vec<f64> = from.iter().zip(waypoint).map(|(a, b)| a + (b - a) * t).collect();
-                        if !self.staircase(&mut q, &via, TELEOP_FINE_RAD, hold, &mut Vec::new()).await? {
+                        // Where even the fine staircase is cornered (the path grazes the scene
+                        // or the arm itself), he creeps: steps a quarter of the smallest.
+                        let mut fine = Vec::new();
+                        if !self.staircase(&mut q, &via, TELEOP_FINE_RAD, TELEOP_MIN_STEP_RAD, hold, &mut fine).await?
+                            && !self
+                                .staircase(&mut q, &via, TELEOP_FINE_RAD, TELEOP_MIN_STEP_RAD / 4.0, hold, &mut fine)
+                                .await?
+                        {
                             bail!(
-                                "stuck at waypoint {m} after {} commands: every joint step would collide",
-                                self.counted
+                                "stuck at waypoint {m} after {} commands: every joint step would collide (last: {})",
+                                self.counted,
+                                self.last_refusal
                             );
                         }
                     }
@@ -831,17 +846,24 @@ impl Supervisor {
     async fn jog_joint(&mut self, joint: usize, delta: f64, holding_at: Option<pb::Vector3>) -> anyhow::Result<bool> {
         let jog = pb::JogJoint { joint_index: joint as u32, delta, holding_at_in_base: holding_at };
         let s = self.act(Action::JogJoint(jog), true).await?;
-        Ok(!last_event(&s).starts_with("fault"))
+        let event = last_event(&s);
+        if event.starts_with("fault") {
+            self.last_refusal = event;
+            return Ok(false);
+        }
+        Ok(true)
     }
 
     /// Joint by joint from `q` to `target`, steps of at most `max_step`; a step the robot
     /// refuses (it would collide) waits until the other joints have moved, and is halved if
-    /// nothing else can move. Each step taken goes to `steps`; false when cornered.
+    /// nothing else can move, down to `min_step`. Each step taken goes to `steps`; false when
+    /// cornered.
     async fn staircase(
         &mut self,
         q: &mut [f64],
         target: &[f64],
         mut max_step: f64,
+        min_step: f64,
         holding_at: Option<pb::Vector3>,
         steps: &mut Vec<(usize, f64)>,
     ) -> anyhow::Result<bool> {
@@ -863,7 +885,7 @@ impl Supervisor {
             }
             if !moved {
                 max_step /= 2.0;
-                if max_step < TELEOP_MIN_STEP_RAD {
+                if max_step < min_step {
                     return Ok(false);
                 }
             }

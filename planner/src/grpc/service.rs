@@ -326,7 +326,12 @@ impl PlannerApi {
                 checker.world.segment = None;
             }
             if !checker.motion_valid(&start, &goal) {
-                return Err(PlannerError::NoPlan(format!("joint {j} by {:+.3} would collide", goal[j] - start[j])));
+                // What it would hit, for the operator (at the step's end, else on the way).
+                let hit = checker.contact(&goal).map_or_else(|| "on the way".to_string(), |c| c.to_string());
+                return Err(PlannerError::NoPlan(format!(
+                    "joint {j} by {:+.3} would collide: {hit}",
+                    goal[j] - start[j]
+                )));
             }
             Trajectory::from_waypoints(&[start, goal], &Limits::for_chain(&planner.chain, scale))
         })

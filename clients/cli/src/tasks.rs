@@ -54,6 +54,23 @@ const TELEOP_MIN_STEP_RAD: f64 = 0.005;
 const TELEOP_FINE_RAD: f64 = 0.02;
 /// The waypoints before the grasp that count as near the part.
 const TELEOP_NEAR_WAYPOINTS: usize = 30;
+
+/// Which joint a teleoperation staircase moves first in each round.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum JointOrder {
+    ShoulderFirst,
+    WristFirst,
+}
+
+/// How a teleoperation staircase steps: at most `max_step`, halved while nothing can move
+/// down to `min_step`, the joints in `order`.
+#[derive(Debug, Clone, Copy)]
+struct Stairs {
+    max_step: f64,
+    min_step: f64,
+    order: JointOrder,
+}
+
 /// How long a task's execution may take (wall clock) before the script gives up.
 const EXECUTION_DEADLINE: Duration = Duration::from_secs(120);
 
@@ -799,7 +816,12 @@ impl Supervisor {
             }
             let hold = holding.then_some(holding_at);
             let mut steps = Vec::new();
-            if !self.staircase(&mut q, target, TELEOP_MAX_STEP_RAD, TELEOP_MIN_STEP_RAD, hold, &mut steps).await? {
+            let stairs = Stairs {
+                max_step: TELEOP_MAX_STEP_RAD,
+                min_step: TELEOP_MIN_STEP_RAD,
+                order: JointOrder::ShoulderFirst,
+            };
+            if !self.staircase(&mut q, target, stairs, hold, &mut steps).await? {
                 // Cornered: he backs off the way he came and follows every waypoint since the
                 // last target on a fine staircase, which keeps to the planned path.
                 for &(j, step) in steps.iter().rev() {
@@ -821,13 +843,30 @@ impl Supervisor {
                         let t = piece as f64 / pieces as f64;
                         let via: Vec<f64> = from.iter().zip(waypoint).map(|(a, b)| a + (b - a) * t).collect();
                         // Where even the fine staircase is cornered (the path grazes the scene
-                        // or the arm itself), he creeps: steps a quarter of the smallest.
+                        // or the arm itself), he creeps (steps a quarter of the smallest), then
+                        // tries the wrist's joints first: another corner of the staircase.
                         let mut fine = Vec::new();
-                        if !self.staircase(&mut q, &via, TELEOP_FINE_RAD, TELEOP_MIN_STEP_RAD, hold, &mut fine).await?
-                            && !self
-                                .staircase(&mut q, &via, TELEOP_FINE_RAD, TELEOP_MIN_STEP_RAD / 4.0, hold, &mut fine)
+                        let mut through = false;
+                        for (min_step, order) in [
+                            (TELEOP_MIN_STEP_RAD, JointOrder::ShoulderFirst),
+                            (TELEOP_MIN_STEP_RAD / 4.0, JointOrder::ShoulderFirst),
+                            (TELEOP_MIN_STEP_RAD / 4.0, JointOrder::WristFirst),
+                        ] {
+                            if self
+                                .staircase(
+                                    &mut q,
+                                    &via,
+                                    Stairs { max_step: TELEOP_FINE_RAD, min_step, order },
+                                    hold,
+                                    &mut fine,
+                                )
                                 .await?
-                        {
+                            {
+                                through = true;
+                                break;
+                            }
+                        }
+                        if !through {
                             bail!(
                                 "stuck at waypoint {m} after {} commands: every joint step would collide (last: {})",
                                 self.counted,
@@ -862,14 +901,17 @@ impl Supervisor {
         &mut self,
         q: &mut [f64],
         target: &[f64],
-        mut max_step: f64,
-        min_step: f64,
+        stairs: Stairs,
         holding_at: Option<pb::Vector3>,
         steps: &mut Vec<(usize, f64)>,
     ) -> anyhow::Result<bool> {
+        let Stairs { mut max_step, min_step, order } = stairs;
         loop {
-            let pending: Vec<usize> =
+            let mut pending: Vec<usize> =
                 (0..q.len()).filter(|&j| (target[j] - q[j]).abs() >= TELEOP_MIN_STEP_RAD).collect();
+            if order == JointOrder::WristFirst {
+                pending.reverse();
+            }
             if pending.is_empty() {
                 return Ok(true);
             }

@@ -121,7 +121,7 @@ impl SessionApi {
     async fn carry_out(
         &self,
         command: &Command,
-        work: Option<tokio::sync::OwnedMutexGuard<()>>,
+        mut work: Option<tokio::sync::OwnedMutexGuard<()>>,
     ) -> Result<(), ServiceError> {
         if matches!(command, Command::StowArm | Command::Jog { .. }) {
             // The arm moves: what was out of its reach may not be any more.
@@ -149,15 +149,13 @@ impl SessionApi {
             // world model says how it went.
             Command::StowArm => {
                 // The robot's steps wait for the stow's end by themselves: others' work need
-                // not wait for the arm to get home.
-                drop(work);
+                // not wait for the arm to get home (the steps after it take a turn again).
+                work = None;
                 let (success, reason) = match self.stow().await {
                     Ok(reason) => (true, reason),
                     Err(e) => (false, e.to_string()),
                 };
                 self.session.update(&Update::Stowed { success, reason })?;
-                let _work = self.work.lock().await;
-                return self.drive().await;
             }
             Command::Pause => {
                 if let Some(r) = &self.robot {

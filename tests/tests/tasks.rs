@@ -86,8 +86,8 @@ async fn commands_sent_together_are_carried_out_one_at_a_time() {
     let (mut sup, ready) = lever_grasps_ready(&stack).await;
     let command = |id: &str, action: Action| {
         let mut client = pb::session_service_client::SessionServiceClient::new(server.channel.clone());
-        let req = pb::CommandRequest { client_id: "alice".into(), command_id: id.into(), action: Some(action) };
-        async move { client.command(request(req)).await }
+        let req = command_request("alice", id, action);
+        async move { client.command(req).await }
     };
     let plan = command("together-1", Action::PlanGrasps(pb::Empty {}));
     let approve = async {
@@ -113,11 +113,7 @@ async fn a_command_is_carried_out_after_its_caller_stops_waiting() {
     let stack = stack(None).await;
     let (mut sup, ready) = lever_grasps_ready(&stack).await;
     let mut client = pb::session_service_client::SessionServiceClient::new(stack.service().channel.clone());
-    let mut req = tonic::Request::new(pb::CommandRequest {
-        client_id: "alice".into(),
-        command_id: "short-deadline".into(),
-        action: Some(Action::PlanGrasps(pb::Empty {})),
-    });
+    let mut req = command_request("alice", "short-deadline", Action::PlanGrasps(pb::Empty {}));
     // Planning grasps with the reach check takes seconds; the caller gives up much sooner.
     req.set_timeout(Duration::from_millis(150));
     let err = client.command(req).await.unwrap_err();
@@ -136,22 +132,24 @@ async fn a_client_without_control_is_refused_while_work_is_under_way() {
     let stack = stack(None).await;
     let (_sup, _ready) = lever_grasps_ready(&stack).await;
     let client = || pb::session_service_client::SessionServiceClient::new(stack.service().channel.clone());
-    let req = |who: &str, id: &str, action: Action| {
-        request(pb::CommandRequest { client_id: who.into(), command_id: id.into(), action: Some(action) })
-    };
     let (mut alice, mut bob) = (client(), client());
-    let plan = alice.command(req("alice", "plan-again", Action::PlanGrasps(pb::Empty {})));
+    let plan = alice.command(command_request("alice", "plan-again", Action::PlanGrasps(pb::Empty {})));
     tokio::pin!(plan);
     let refused = async {
         // After Alice's command has been taken.
         tokio::time::sleep(Duration::from_millis(100)).await;
-        bob.command(req("bob", "bob-1", Action::NextSuggestion(pb::Empty {}))).await
+        bob.command(command_request("bob", "bob-1", Action::NextSuggestion(pb::Empty {}))).await
     };
     tokio::select! {
         r = &mut plan => panic!("the plan answered before the refusal: {r:?}"),
         r = refused => assert_eq!(r.unwrap_err().code(), tonic::Code::PermissionDenied),
     }
     plan.await.unwrap();
+}
+
+/// A command as a client sends it itself, beside the scripted supervisor.
+fn command_request(client: &str, id: &str, action: Action) -> tonic::Request<pb::CommandRequest> {
+    request(pb::CommandRequest { client_id: client.into(), command_id: id.into(), action: Some(action) })
 }
 
 /// The lever's grasps at the suggest level, planned by the robot for the accepted segment.

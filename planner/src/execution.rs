@@ -176,7 +176,12 @@ pub struct Executor {
     status: watch::Receiver<ExecStatus>,
     joints: broadcast::Sender<JointState>,
     heartbeat: Arc<Mutex<Option<Instant>>>,
+    /// The last mechanism value handed to the sink, and the last one it took.
+    mechanism: Option<(MechanismValues, MechanismValues)>,
 }
+
+/// A held mechanism's joint value, by name.
+type MechanismValues = watch::Receiver<Option<(String, f64)>>;
 
 struct Active {
     id: u64,
@@ -231,20 +236,28 @@ impl Executor {
         });
         let (joints_tx, _) = broadcast::channel(64);
         let heartbeat = Arc::new(Mutex::new(None));
-        let mechanism = sink.map(|sink| {
-            let (tx, mut rx) = watch::channel::<Option<(String, f64)>>(None);
-            tokio::spawn(async move {
-                while rx.changed().await.is_ok() {
-                    let latest = rx.borrow_and_update().clone();
-                    if let Some((name, value)) = latest
-                        && let Err(e) = sink.set_joint(name, value).await
-                    {
-                        tracing::warn!(error = %e, "mechanism update failed");
+        // The sink is called off the control loop (it may be a network call); what it has
+        // taken is published so that a caller can wait for the mechanism to catch up.
+        let (mechanism, delivery) = match sink {
+            Some(sink) => {
+                let (tx, mut rx) = watch::channel::<Option<(String, f64)>>(None);
+                let (taken_tx, taken_rx) = watch::channel::<Option<(String, f64)>>(None);
+                let sent_rx = tx.subscribe();
+                tokio::spawn(async move {
+                    while rx.changed().await.is_ok() {
+                        let latest = rx.borrow_and_update().clone();
+                        if let Some((name, value)) = latest.clone()
+                            && let Err(e) = sink.set_joint(name, value).await
+                        {
+                            tracing::warn!(error = %e, "mechanism update failed");
+                        }
+                        taken_tx.send_replace(latest);
                     }
-                }
-            });
-            tx
-        });
+                });
+                (Some(tx), Some((sent_rx, taken_rx)))
+            }
+            None => (None, None),
+        };
         let lp = Loop {
             driver,
             chain,
@@ -262,7 +275,27 @@ impl Executor {
             last: (0, 0.0, 0.0),
         };
         tokio::spawn(lp.run(cmd_rx));
-        Executor { commands: cmd_tx, status: status_rx, joints: joints_tx, heartbeat }
+        Executor { commands: cmd_tx, status: status_rx, joints: joints_tx, heartbeat, mechanism: delivery }
+    }
+
+    /// Waits until the mechanism sink has taken the last value handed to it, at most
+    /// `timeout`; false if it has not by then. An execution ends when the arm stops, but the
+    /// held part's last value may still be on its way: whoever reads the part next (the
+    /// next jog starts from its value) must wait for it.
+    pub async fn mechanism_delivered(&self, timeout: Duration) -> bool {
+        let Some((sent, taken)) = &self.mechanism else { return true };
+        let (sent, mut taken) = (sent.clone(), taken.clone());
+        let wait = async {
+            loop {
+                if *taken.borrow_and_update() == *sent.borrow() {
+                    return;
+                }
+                if taken.changed().await.is_err() {
+                    return;
+                }
+            }
+        };
+        tokio::time::timeout(timeout, wait).await.is_ok() && *taken.borrow() == *sent.borrow()
     }
 
     /// Records a supervisor heartbeat now.

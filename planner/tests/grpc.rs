@@ -10,7 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use surrogate_planner::Planner;
-use surrogate_planner::execution::MechanismSink;
+use surrogate_planner::execution::{MechanismSink, SinkFuture};
 use surrogate_planner::grpc::server::{ServerConfig, serve_with_listener, simulated_api};
 use surrogate_planner::grpc::simulator::SimulatorSink;
 use surrogate_proto::convert::encode_unorganized;
@@ -448,4 +448,49 @@ async fn busy_box_scene_grasps_and_auto_grasp_plan() {
     let tool = chain.fk(end);
     let want = surrogate_proto::convert::decode_transform(g.base_from_tool.as_ref().unwrap(), "g").unwrap();
     assert!(surrogate_planner::robot::pose_error(&tool, &want).norm() < 1e-4);
+}
+
+/// A mechanism that takes its time to follow (a simulator over the network, loaded).
+#[derive(Default)]
+struct SlowSink(Arc<Mutex<Vec<(String, f64)>>>);
+
+impl MechanismSink for SlowSink {
+    fn set_joint(&self, name: String, value: f64) -> SinkFuture {
+        let taken = Arc::clone(&self.0);
+        Box::pin(async move {
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            taken.lock().unwrap().push((name, value));
+            Ok(())
+        })
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_jog_holding_a_mechanism_answers_once_the_mechanism_has_its_last_value() {
+    let sink = Arc::new(SlowSink::default());
+    let mut c = start(Some(sink.clone() as Arc<dyn MechanismSink>)).await;
+    let beat = heartbeats(&c);
+    let drawer = pb::HeldMechanism {
+        name: "drawer".into(),
+        initial_value: 0.05,
+        lower: -1.0,
+        upper: 1.0,
+        joint_axis_origin: None,
+        joint_axis_direction: Some(pb::Vector3 { x: 1.0, y: 0.0, z: 0.0 }),
+        joint_revolute: false,
+    };
+    for delta in [-0.1, 0.05] {
+        let r = c
+            .jog(pb::JogRequest { joint_index: 1, delta, velocity_scale: 1.0, mechanism: Some(drawer.clone()) })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(r.state(), pb::ExecutionState::Succeeded, "{}", r.message);
+        assert!(r.has_mechanism_value);
+        // The next step starts from the part's value: it must be there when the jog answers.
+        let last = sink.0.lock().unwrap().last().cloned();
+        assert_eq!(last, Some(("drawer".to_string(), r.mechanism_value)), "jog by {delta}");
+        assert!((r.mechanism_value - 0.05).abs() > 1e-4, "the drawer moved with the hand");
+    }
+    beat.abort();
 }

@@ -25,6 +25,8 @@ use crate::trajectory::{Limits, Trajectory};
 
 /// Most plans kept for Execute (oldest dropped first).
 const MAX_PLANS: usize = 64;
+/// How long a jog that holds a mechanism waits for the mechanism to take its last value.
+const MECHANISM_DELIVERY_TIMEOUT: Duration = Duration::from_secs(2);
 
 #[derive(Debug, Clone)]
 struct StoredPlan {
@@ -340,18 +342,27 @@ impl PlannerApi {
         let mut rx = self.shared.executor.status();
         let id = self.shared.executor.execute(traj, hold).await?;
         loop {
-            {
+            let answer = {
                 let s = rx.borrow_and_update();
-                if s.execution_id == id && s.state.is_final() {
-                    return Ok(pb::JogResponse {
-                        state: convert::state(s.state) as i32,
-                        positions: s.positions.clone(),
-                        duration_s,
-                        mechanism_value: s.mechanism_value.unwrap_or(0.0),
-                        has_mechanism_value: s.mechanism_value.is_some(),
-                        message: s.message.clone(),
-                    });
+                (s.execution_id == id && s.state.is_final()).then(|| pb::JogResponse {
+                    state: convert::state(s.state) as i32,
+                    positions: s.positions.clone(),
+                    duration_s,
+                    mechanism_value: s.mechanism_value.unwrap_or(0.0),
+                    has_mechanism_value: s.mechanism_value.is_some(),
+                    message: s.message.clone(),
+                })
+            };
+            if let Some(answer) = answer {
+                // The next jog starts from the held part's value, so it must have arrived: a
+                // tail lost at each step added up to an eighth of a lever's push over 60 steps.
+                if holding && !self.shared.executor.mechanism_delivered(MECHANISM_DELIVERY_TIMEOUT).await {
+                    tracing::warn!(
+                        timeout_s = MECHANISM_DELIVERY_TIMEOUT.as_secs_f64(),
+                        "the held mechanism's last value was not taken in time"
+                    );
                 }
+                return Ok(answer);
             }
             if rx.changed().await.is_err() {
                 return Err(PlannerError::FailedPrecondition("the executor stopped".into()));

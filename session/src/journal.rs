@@ -32,6 +32,21 @@ impl JournalEntry {
     }
 }
 
+/// The journal's format, written as its first line. Bumped whenever a change to the world
+/// model's types changes what a line means, so a journal written by an incompatible build is
+/// refused up front instead of failing half-way through its replay. A journal without the
+/// line was written before it existed, in format 1.
+pub const JOURNAL_FORMAT: u32 = 1;
+
+/// The journal's first line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Header {
+    journal: String,
+    format: u32,
+}
+
+const JOURNAL_KIND: &str = "surrogate-session";
+
 /// An open journal file.
 #[derive(Debug)]
 pub struct Journal {
@@ -39,51 +54,106 @@ pub struct Journal {
     file: File,
 }
 
+/// What reading a journal found.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Read {
+    /// Bytes of the file up to the end of the last good line.
+    pub valid_len: u64,
+    /// A torn last line that was not applied, and why.
+    pub torn: Option<String>,
+    /// Whether the file holds anything at all (an empty file gets a header).
+    pub empty: bool,
+}
+
+/// Reads the journal at `path` line by line, replays each entry into `model` and hands it,
+/// with the state after it, to `visit`, which may stop the reading early (`false`). A torn
+/// last line (the process died mid-write) is reported, not applied; any other unreadable
+/// line, or one that does not replay, is an error naming its line.
+pub(crate) fn read(
+    path: &Path,
+    model: &mut WorldModel,
+    mut visit: impl FnMut(&JournalEntry, &WorldModel) -> bool,
+) -> Result<Read, SessionError> {
+    let io = |e: std::io::Error| SessionError::Journal(format!("{}: {e}", path.display()));
+    let mut out = Read { empty: true, ..Read::default() };
+    let reader = BufReader::new(File::open(path).map_err(io)?);
+    let lines: Vec<String> = reader.lines().collect::<Result<_, _>>().map_err(io)?;
+    let count = lines.len();
+    for (i, line) in lines.into_iter().enumerate() {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            out.valid_len += line.len() as u64 + 1;
+            continue;
+        }
+        out.empty = false;
+        if n == 1
+            && let Ok(header) = serde_json::from_str::<Header>(&line)
+        {
+            if header.journal != JOURNAL_KIND || header.format != JOURNAL_FORMAT {
+                return Err(SessionError::Journal(format!(
+                    "{}: a {:?} journal in format {}, where this build reads {JOURNAL_KIND:?} format \
+                     {JOURNAL_FORMAT} (move the file aside to start afresh)",
+                    path.display(),
+                    header.journal,
+                    header.format
+                )));
+            }
+            out.valid_len += line.len() as u64 + 1;
+            continue;
+        }
+        let entry: JournalEntry = match serde_json::from_str(&line) {
+            Ok(e) => e,
+            Err(e) if n == count => {
+                out.torn = Some(format!("line {n} dropped (torn write): {e}"));
+                break;
+            }
+            Err(e) => return Err(SessionError::Journal(format!("{}: line {n}: {e}", path.display()))),
+        };
+        replay(model, &entry).map_err(|e| {
+            SessionError::Journal(format!(
+                "{}: line {n} does not replay: {e} (written by another build of the service, or edited? \
+                 move the file aside to start afresh)",
+                path.display()
+            ))
+        })?;
+        out.valid_len += line.len() as u64 + 1;
+        if !visit(&entry, model) {
+            break;
+        }
+    }
+    Ok(out)
+}
+
 impl Journal {
     /// Opens (creating if needed) the journal at `path` and replays it into a world model.
     /// A torn last line (the process died mid-write) is dropped and reported; any other
-    /// unreadable line is an error, so a corrupt journal is never half-applied silently.
+    /// unreadable line is an error, so a corrupt journal is never half-applied silently. A
+    /// new journal starts with its format line.
     pub fn open(path: impl AsRef<Path>) -> Result<(Self, WorldModel, Vec<JournalEntry>, Option<String>), SessionError> {
         let path = path.as_ref().to_path_buf();
         let io = |e: std::io::Error| SessionError::Journal(format!("{}: {e}", path.display()));
         let mut model = WorldModel::new();
         let mut entries = Vec::new();
-        let mut torn = None;
-        let mut valid_len = 0u64;
-        if path.exists() {
-            let reader = BufReader::new(File::open(&path).map_err(io)?);
-            let lines: Vec<String> = reader.lines().collect::<Result<_, _>>().map_err(io)?;
-            let count = lines.len();
-            for (i, line) in lines.into_iter().enumerate() {
-                if line.trim().is_empty() {
-                    valid_len += line.len() as u64 + 1;
-                    continue;
-                }
-                let entry: JournalEntry = match serde_json::from_str(&line) {
-                    Ok(e) => e,
-                    Err(e) if i + 1 == count => {
-                        torn = Some(format!("line {} dropped (torn write): {e}", i + 1));
-                        break;
-                    }
-                    Err(e) => return Err(SessionError::Journal(format!("{}: line {}: {e}", path.display(), i + 1))),
-                };
-                replay(&mut model, &entry).map_err(|e| {
-                    SessionError::Journal(format!(
-                        "{}: line {} does not replay: {e} (written by another build of the service, or edited? \
-                         move the file aside to start afresh)",
-                        path.display(),
-                        i + 1
-                    ))
-                })?;
-                valid_len += line.len() as u64 + 1;
-                entries.push(entry);
-            }
+        let found = if path.exists() {
+            read(&path, &mut model, |entry, _| {
+                entries.push(entry.clone());
+                true
+            })?
+        } else {
+            Read { empty: true, ..Read::default() }
+        };
+        let mut file = OpenOptions::new().create(true).append(true).open(&path).map_err(io)?;
+        if found.torn.is_some() {
+            file.set_len(found.valid_len).map_err(io)?;
         }
-        let file = OpenOptions::new().create(true).append(true).open(&path).map_err(io)?;
-        if torn.is_some() {
-            file.set_len(valid_len).map_err(io)?;
+        if found.empty {
+            file.set_len(0).map_err(io)?;
+            let header = Header { journal: JOURNAL_KIND.to_string(), format: JOURNAL_FORMAT };
+            let mut line = serde_json::to_string(&header).map_err(|e| SessionError::Journal(e.to_string()))?;
+            line.push('\n');
+            file.write_all(line.as_bytes()).and_then(|()| file.flush()).map_err(io)?;
         }
-        Ok((Self { path, file }, model, entries, torn))
+        Ok((Self { path, file }, model, entries, found.torn))
     }
 
     pub fn path(&self) -> &Path {

@@ -5,18 +5,21 @@
 //! - [`hub`]: one owner ([`Session`]) that versions every change, journals it and broadcasts it
 //!   to any number of watchers; a watcher that falls behind gets a fresh snapshot.
 //! - [`journal`]: the append-only file a restarted service replays.
+//! - [`review`]: a journal read back step by step for an after-action review.
 
 pub mod hub;
 pub mod journal;
 pub mod model;
+pub mod review;
 
 pub use hub::{Session, WatchEvent, Watcher};
-pub use journal::{Journal, JournalEntry};
+pub use journal::{JOURNAL_FORMAT, Journal, JournalEntry};
 pub use model::{
     Affordance, AutoStep, AutonomyLevel, Change, Command, EstimateSummary, GraspSummary, HypothesisSummary, JointType,
     Phase, PixelRect, PlanSummary, Progress, RectOp, SelectionStep, SuggestionSummary, Update, ViewCamera, WorldModel,
     WorldState,
 };
+pub use review::{Review, ReviewStep, review, state_at};
 
 /// What can go wrong with a session command; the service maps each to one gRPC status.
 #[derive(Debug, Clone, PartialEq, thiserror::Error, serde::Serialize, serde::Deserialize)]

@@ -377,7 +377,8 @@ impl Command {
         )
     }
 
-    fn name(&self) -> &'static str {
+    /// The command's name, as on the wire and in the journal.
+    pub fn name(&self) -> &'static str {
         match self {
             Command::TakeControl => "take_control",
             Command::ReleaseControl => "release_control",
@@ -447,6 +448,27 @@ pub enum Update {
         frame_id: u64,
         selection_id: u64,
     },
+}
+
+impl Update {
+    /// The update's name, as in the journal.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Update::Selection { .. } => "selection",
+            Update::Suggestions(_) => "suggestions",
+            Update::Fitted { .. } => "fitted",
+            Update::Grasps(_) => "grasps",
+            Update::GraspPicked(_) => "grasp_picked",
+            Update::Planned(_) => "planned",
+            Update::Progress(_) => "progress",
+            Update::Estimate(_) => "estimate",
+            Update::Finished { .. } => "finished",
+            Update::Fault(_) => "fault",
+            Update::Halted(_) => "halted",
+            Update::Stowed { .. } => "stowed",
+            Update::Rebound { .. } => "rebound",
+        }
+    }
 }
 
 /// One accepted input and the state after it.

@@ -336,6 +336,83 @@ fn a_restart_resumes_from_the_journal_with_the_robot_stopped() {
 }
 
 #[test]
+fn an_after_action_review_reads_the_journal_back_step_by_step_without_touching_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("journal.jsonl");
+    let (mid, end) = {
+        let (s, _) = Session::with_journal(&path).unwrap();
+        let mut sup = Sup { s: s.clone(), client: "alice", n: 0 };
+        sup.cmd(Command::TakeControl).unwrap();
+        sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
+        sup.select_and_let_the_robot_work();
+        let mid = s.snapshot();
+        sup.cmd(Command::Execute).unwrap();
+        s.update(&Update::Progress(Progress { fraction: 0.3, time_s: 1.0 })).unwrap();
+        (mid, s.snapshot())
+    };
+    // A restart while the arm moved, then a crash mid-write.
+    drop(Session::with_journal(&path).unwrap());
+    {
+        use std::io::Write;
+        let mut f = std::fs::OpenOptions::new().append(true).open(&path).unwrap();
+        f.write_all(b"{\"command\":{\"version\":99,\"ti").unwrap();
+    }
+    let bytes = std::fs::read(&path).unwrap();
+
+    let r = review(&path).unwrap();
+    assert!(r.torn.as_deref().is_some_and(|t| t.contains("torn")), "{:?}", r.torn);
+    let versions: Vec<u64> = r.steps.iter().map(|s| s.version).collect();
+    assert_eq!(versions, (1..=end.version + 1).collect::<Vec<_>>(), "every version once, in order");
+    let first = &r.steps[0];
+    assert_eq!((first.by.as_str(), first.input.as_str()), ("supervisor alice", "take_control"));
+    assert_eq!(first.controller.as_deref(), Some("alice"));
+    assert!(!first.events.is_empty(), "each step says what it logged");
+    assert!(r.steps.iter().any(|s| s.by == "robot" && s.input == "suggestions"));
+    assert!(r.steps.iter().any(|s| s.by == "automatic" && s.input == "AcceptSegment"));
+    let execute = r.steps.iter().find(|s| s.input == "execute").unwrap();
+    assert_eq!((execute.phase, execute.autonomy), (Phase::Executing, AutonomyLevel::Approve));
+    let last = r.steps.last().unwrap();
+    assert_eq!((last.by.as_str(), last.phase), ("restart", Phase::Interrupted));
+
+    // The state at any version is the one watchers saw then.
+    assert_eq!(state_at(&path, mid.version).unwrap(), *mid);
+    assert_eq!(state_at(&path, end.version).unwrap(), *end);
+    assert_eq!(state_at(&path, 0).unwrap(), WorldState::default());
+    let past = state_at(&path, end.version + 2).unwrap_err();
+    assert!(matches!(&past, SessionError::InvalidArgument { field, .. } if field == "version"), "{past:?}");
+    assert_eq!(std::fs::read(&path).unwrap(), bytes, "a review leaves the journal as it was, torn line and all");
+}
+
+#[test]
+fn a_journal_names_its_format_and_one_of_another_format_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("journal.jsonl");
+    {
+        let (s, _) = Session::with_journal(&path).unwrap();
+        let mut sup = Sup { s: s.clone(), client: "alice", n: 0 };
+        sup.cmd(Command::TakeControl).unwrap();
+        sup.cmd(Command::SetAutonomy(AutonomyLevel::Suggest)).unwrap();
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    let (header, rest) = text.split_once('\n').unwrap();
+    assert_eq!(header, format!("{{\"journal\":\"surrogate-session\",\"format\":{JOURNAL_FORMAT}}}"));
+    // Written before the format line existed: read as format 1.
+    let legacy = dir.path().join("legacy.jsonl");
+    std::fs::write(&legacy, rest).unwrap();
+    let (s, _) = Session::with_journal(&legacy).unwrap();
+    assert_eq!(s.snapshot().autonomy, AutonomyLevel::Suggest);
+    assert_eq!(review(&legacy).unwrap().steps.len(), 2);
+    // A later format is refused before anything is replayed, naming both formats.
+    let newer = dir.path().join("newer.jsonl");
+    std::fs::write(&newer, format!("{{\"journal\":\"surrogate-session\",\"format\":99}}\n{rest}")).unwrap();
+    for e in [Session::with_journal(&newer).map(|_| ()).unwrap_err(), review(&newer).map(|_| ()).unwrap_err()] {
+        let m = e.to_string();
+        assert!(m.contains("format 99") && m.contains(&format!("format {JOURNAL_FORMAT}")), "{m}");
+    }
+    assert_eq!(std::fs::read_to_string(&newer).unwrap().lines().count(), 3, "left as it was");
+}
+
+#[test]
 fn stowing_the_arm_waits_for_no_plan_holds_planning_back_and_cancel_stops_it() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("journal.jsonl");

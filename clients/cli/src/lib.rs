@@ -1,6 +1,8 @@
 //! The command-line client's reusable part: the scripted supervisor that runs the busy-box
-//! tasks through the session service (also driven by the end-to-end tests).
+//! tasks through the session service (also driven by the end-to-end tests), and the
+//! after-action review of a session journal.
 
+pub mod review;
 pub mod tasks;
 
 /// Matches the server's default cap (64 MiB): responses can carry whole 640x480 clouds,

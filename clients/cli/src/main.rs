@@ -8,6 +8,8 @@
 //!   depth, the simulator's ground truth).
 //! - `tasks`: a scripted supervisor runs the busy-box tasks through the session
 //!   service at the approve and manual levels and reports each one.
+//! - `review`: a session journal read back offline, one line per accepted input, or the
+//!   world state at one version.
 //!
 //! Every call carries a deadline (`Request::set_timeout`, which sends
 //! `grpc-timeout` so the server learns it too).
@@ -96,6 +98,19 @@ enum Command {
         #[arg(long, default_value_t = 60)]
         wait_secs: u64,
     },
+    /// After-action review of a session journal (`surrogate serve --journal PATH`), read
+    /// offline: one line per accepted input, with who gave it, the phase after it and what it
+    /// logged.
+    Review {
+        /// The journal file (it is only read).
+        journal: PathBuf,
+        /// Print the world state right after this version (JSON) instead of the timeline.
+        #[arg(long)]
+        at: Option<u64>,
+        /// The timeline as JSON, one step per line.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Errors print as one readable chain (no backtrace) and exit with 1.
@@ -145,6 +160,28 @@ fn real_main() -> anyhow::Result<()> {
             }
             Ok(())
         }),
+        Command::Review { journal, at, json } => {
+            use std::io::Write as _;
+            let read = || format!("reading the journal {}", journal.display());
+            let text = if let Some(version) = at {
+                let state = surrogate_session::state_at(&journal, version).with_context(read)?;
+                serde_json::to_string_pretty(&state)? + "\n"
+            } else {
+                let review = surrogate_session::review(&journal).with_context(read)?;
+                if json {
+                    let lines: Vec<String> =
+                        review.steps.iter().map(serde_json::to_string).collect::<Result<_, _>>()?;
+                    lines.join("\n") + "\n"
+                } else {
+                    surrogate_cli::review::timeline(&review)
+                }
+            };
+            // A reader that stops early (`| head`) is no error.
+            match std::io::stdout().lock().write_all(text.as_bytes()) {
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+                _ => Ok(()),
+            }
+        }
         Command::Frames { addr, count, max_rate_hz, wait_secs } => rt.block_on(async {
             let wait = Duration::from_secs(wait_secs);
             let channel = wait_serving(&addr, wait).await?;

@@ -469,6 +469,8 @@ impl MechanismSink for SlowSink {
 async fn a_jog_holding_a_mechanism_answers_once_the_mechanism_has_its_last_value() {
     let sink = Arc::new(SlowSink::default());
     let mut c = start(Some(sink.clone() as Arc<dyn MechanismSink>)).await;
+    // One heartbeat before the first jog, then the stream of them.
+    c.heartbeat(pb::HeartbeatRequest {}).await.unwrap();
     let beat = heartbeats(&c);
     let drawer = pb::HeldMechanism {
         name: "drawer".into(),

@@ -61,8 +61,10 @@ pub(crate) struct Read {
     pub valid_len: u64,
     /// A torn last line that was not applied, and why.
     pub torn: Option<String>,
-    /// Whether the file holds anything at all (an empty file gets a header).
-    pub empty: bool,
+    /// Whether the file starts with its format line.
+    pub header: bool,
+    /// Entries replayed.
+    pub entries: usize,
 }
 
 /// Reads the journal at `path` line by line, replays each entry into `model` and hands it,
@@ -75,7 +77,7 @@ pub(crate) fn read(
     mut visit: impl FnMut(&JournalEntry, &WorldModel) -> bool,
 ) -> Result<Read, SessionError> {
     let io = |e: std::io::Error| SessionError::Journal(format!("{}: {e}", path.display()));
-    let mut out = Read { empty: true, ..Read::default() };
+    let mut out = Read::default();
     let reader = BufReader::new(File::open(path).map_err(io)?);
     let lines: Vec<String> = reader.lines().collect::<Result<_, _>>().map_err(io)?;
     let count = lines.len();
@@ -85,7 +87,6 @@ pub(crate) fn read(
             out.valid_len += line.len() as u64 + 1;
             continue;
         }
-        out.empty = false;
         if n == 1
             && let Ok(header) = serde_json::from_str::<Header>(&line)
         {
@@ -98,6 +99,7 @@ pub(crate) fn read(
                     header.format
                 )));
             }
+            out.header = true;
             out.valid_len += line.len() as u64 + 1;
             continue;
         }
@@ -117,6 +119,7 @@ pub(crate) fn read(
             ))
         })?;
         out.valid_len += line.len() as u64 + 1;
+        out.entries += 1;
         if !visit(&entry, model) {
             break;
         }
@@ -140,13 +143,15 @@ impl Journal {
                 true
             })?
         } else {
-            Read { empty: true, ..Read::default() }
+            Read::default()
         };
         let mut file = OpenOptions::new().create(true).append(true).open(&path).map_err(io)?;
         if found.torn.is_some() {
             file.set_len(found.valid_len).map_err(io)?;
         }
-        if found.empty {
+        // Nothing of a task in it (new, blank, or only a torn line): it starts afresh in this
+        // build's format.
+        if !found.header && found.entries == 0 {
             file.set_len(0).map_err(io)?;
             let header = Header { journal: JOURNAL_KIND.to_string(), format: JOURNAL_FORMAT };
             let mut line = serde_json::to_string(&header).map_err(|e| SessionError::Journal(e.to_string()))?;

@@ -410,6 +410,15 @@ fn a_journal_names_its_format_and_one_of_another_format_is_refused() {
         assert!(m.contains("format 99") && m.contains(&format!("format {JOURNAL_FORMAT}")), "{m}");
     }
     assert_eq!(std::fs::read_to_string(&newer).unwrap().lines().count(), 3, "left as it was");
+    // Only a torn line (the service died writing its first): it starts afresh, format line first.
+    let torn = dir.path().join("torn.jsonl");
+    std::fs::write(&torn, "{\"command\":{\"version\":1,\"ti").unwrap();
+    let (s, note) = Session::with_journal(&torn).unwrap();
+    assert!(note.is_some_and(|n| n.contains("torn")));
+    s.command("alice", "t1", &Command::TakeControl).unwrap();
+    let text = std::fs::read_to_string(&torn).unwrap();
+    assert_eq!(text.lines().next(), Some(header), "{text}");
+    assert_eq!(text.lines().count(), 2, "{text}");
 }
 
 #[test]

@@ -55,6 +55,9 @@ pub fn state_at(path: impl AsRef<Path>, version: u64) -> Result<WorldState, Sess
     let mut model = WorldModel::new();
     if version > 0 {
         journal::read(path, &mut model, |entry, _| entry.version() < version)?;
+    } else {
+        // Nothing to replay, but the journal must still be there.
+        std::fs::metadata(path).map_err(|e| SessionError::Journal(format!("{}: {e}", path.display())))?;
     }
     let reached = model.state().version;
     if reached != version {

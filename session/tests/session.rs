@@ -378,6 +378,7 @@ fn an_after_action_review_reads_the_journal_back_step_by_step_without_touching_i
     assert_eq!(state_at(&path, mid.version).unwrap(), *mid);
     assert_eq!(state_at(&path, end.version).unwrap(), *end);
     assert_eq!(state_at(&path, 0).unwrap(), WorldState::default());
+    assert!(matches!(state_at(dir.path().join("none.jsonl"), 0), Err(SessionError::Journal(_))));
     let past = state_at(&path, end.version + 2).unwrap_err();
     assert!(matches!(&past, SessionError::InvalidArgument { field, .. } if field == "version"), "{past:?}");
     assert_eq!(std::fs::read(&path).unwrap(), bytes, "a review leaves the journal as it was, torn line and all");

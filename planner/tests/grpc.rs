@@ -83,8 +83,11 @@ fn assert_invalid(status: &Status, field: &str) {
     assert_eq!(br.field_violations[0].field, field);
 }
 
-fn heartbeats(client: &PlannerServiceClient<Channel>) -> tokio::task::JoinHandle<()> {
+/// Heartbeats every 50 ms; the first has arrived when this returns (a spawned first one
+/// could come after the caller's motion command on a loaded machine).
+async fn heartbeats(client: &PlannerServiceClient<Channel>) -> tokio::task::JoinHandle<()> {
     let mut c = client.clone();
+    c.heartbeat(pb::HeartbeatRequest {}).await.unwrap();
     tokio::spawn(async move {
         loop {
             if c.heartbeat(pb::HeartbeatRequest {}).await.is_err() {
@@ -193,8 +196,7 @@ async fn plan_execute_stream_and_grasps() {
         c.execute(pb::ExecuteRequest { plan_id: plan.plan_id }).await.unwrap_err().code(),
         Code::FailedPrecondition
     );
-    let beat = heartbeats(&c);
-    tokio::time::sleep(Duration::from_millis(60)).await;
+    let beat = heartbeats(&c).await;
     let mut joints =
         c.stream_joint_states(pb::StreamJointStatesRequest { max_rate_hz: 50.0 }).await.unwrap().into_inner();
     let progress = run_to_end(&mut c, plan.plan_id).await;
@@ -287,8 +289,7 @@ async fn preview_executes_and_moves_the_simulated_mechanism() {
         .await
         .unwrap()
         .into_inner();
-    let beat = heartbeats(&c);
-    tokio::time::sleep(Duration::from_millis(60)).await;
+    let beat = heartbeats(&c).await;
     let done = run_to_end(&mut c, plan.plan_id).await;
     assert_eq!(done.last().unwrap().state, pb::ExecutionState::Succeeded as i32);
     let preview = c
@@ -347,8 +348,7 @@ async fn watchdog_pause_resume_cancel_over_real_sockets() {
         .await
         .unwrap()
         .into_inner();
-    let beat = heartbeats(&c);
-    tokio::time::sleep(Duration::from_millis(60)).await;
+    let beat = heartbeats(&c).await;
     let mut stream = c.execute(pb::ExecuteRequest { plan_id: plan.plan_id }).await.unwrap().into_inner();
     let mut next_state = async |want: pb::ExecutionState| {
         loop {
@@ -367,8 +367,7 @@ async fn watchdog_pause_resume_cancel_over_real_sockets() {
     assert_eq!(stopped.rate, 0.0);
     // Resume needs a fresh heartbeat.
     assert_eq!(c.resume(pb::ResumeRequest {}).await.unwrap_err().code(), Code::FailedPrecondition);
-    let beat = heartbeats(&c);
-    tokio::time::sleep(Duration::from_millis(60)).await;
+    let beat = heartbeats(&c).await;
     assert_eq!(c.resume(pb::ResumeRequest {}).await.unwrap().into_inner().state, pb::ExecutionState::Executing as i32);
     c.pause(pb::PauseRequest {}).await.unwrap();
     let paused = next_state(pb::ExecutionState::Paused).await;
@@ -469,9 +468,7 @@ impl MechanismSink for SlowSink {
 async fn a_jog_holding_a_mechanism_answers_once_the_mechanism_has_its_last_value() {
     let sink = Arc::new(SlowSink::default());
     let mut c = start(Some(sink.clone() as Arc<dyn MechanismSink>)).await;
-    // One heartbeat before the first jog, then the stream of them.
-    c.heartbeat(pb::HeartbeatRequest {}).await.unwrap();
-    let beat = heartbeats(&c);
+    let beat = heartbeats(&c).await;
     let drawer = pb::HeldMechanism {
         name: "drawer".into(),
         initial_value: 0.05,

@@ -355,7 +355,7 @@ impl PlannerApi {
             };
             if let Some(answer) = answer {
                 // The next jog starts from the held part's value, so it must have arrived: a
-                // tail lost at each step added up to an eighth of a lever's push over 60 steps.
+                // tail lost at each step added up to an eighth of a lever's push over about 30 steps.
                 if holding && !self.shared.executor.mechanism_delivered(MECHANISM_DELIVERY_TIMEOUT).await {
                     tracing::warn!(
                         timeout_s = MECHANISM_DELIVERY_TIMEOUT.as_secs_f64(),

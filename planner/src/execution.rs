@@ -285,17 +285,8 @@ impl Executor {
     pub async fn mechanism_delivered(&self, timeout: Duration) -> bool {
         let Some((sent, taken)) = &self.mechanism else { return true };
         let (sent, mut taken) = (sent.clone(), taken.clone());
-        let wait = async {
-            loop {
-                if *taken.borrow_and_update() == *sent.borrow() {
-                    return;
-                }
-                if taken.changed().await.is_err() {
-                    return;
-                }
-            }
-        };
-        tokio::time::timeout(timeout, wait).await.is_ok() && *taken.borrow() == *sent.borrow()
+        let caught_up = taken.wait_for(|t| *t == *sent.borrow());
+        matches!(tokio::time::timeout(timeout, caught_up).await, Ok(Ok(_)))
     }
 
     /// Records a supervisor heartbeat now.

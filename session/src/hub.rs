@@ -65,7 +65,7 @@ impl Session {
     /// interrupted (the robot is stopped after a restart). Returns the session and a note
     /// about a torn last line, if one was dropped.
     pub fn with_journal(path: impl AsRef<Path>) -> Result<(Self, Option<String>), SessionError> {
-        let (mut journal, mut model, _, torn) = Journal::open(path)?;
+        let (mut journal, mut model, torn) = Journal::open(path)?;
         let mut probe = model.clone();
         let time_ms = now_ms();
         if probe.interrupt_after_restart(time_ms).is_some() {

@@ -131,34 +131,25 @@ impl Journal {
     /// Opens (creating if needed) the journal at `path` and replays it into a world model.
     /// A torn last line (the process died mid-write) is dropped and reported; any other
     /// unreadable line is an error, so a corrupt journal is never half-applied silently. A
-    /// new journal starts with its format line.
-    pub fn open(path: impl AsRef<Path>) -> Result<(Self, WorldModel, Vec<JournalEntry>, Option<String>), SessionError> {
+    /// new journal starts with its format line. The entries themselves are for the review
+    /// ([`crate::review`]) to read.
+    pub fn open(path: impl AsRef<Path>) -> Result<(Self, WorldModel, Option<String>), SessionError> {
         let path = path.as_ref().to_path_buf();
         let io = |e: std::io::Error| SessionError::Journal(format!("{}: {e}", path.display()));
         let mut model = WorldModel::new();
-        let mut entries = Vec::new();
-        let found = if path.exists() {
-            read(&path, &mut model, |entry, _| {
-                entries.push(entry.clone());
-                true
-            })?
-        } else {
-            Read::default()
-        };
-        let mut file = OpenOptions::new().create(true).append(true).open(&path).map_err(io)?;
-        if found.torn.is_some() {
-            file.set_len(found.valid_len).map_err(io)?;
-        }
+        let found = if path.exists() { read(&path, &mut model, |_, _| true)? } else { Read::default() };
+        let file = OpenOptions::new().create(true).append(true).open(&path).map_err(io)?;
         // Nothing of a task in it (new, blank, or only a torn line): it starts afresh in this
-        // build's format.
-        if !found.header && found.entries == 0 {
-            file.set_len(0).map_err(io)?;
-            let header = Header { journal: JOURNAL_KIND.to_string(), format: JOURNAL_FORMAT };
-            let mut line = serde_json::to_string(&header).map_err(|e| SessionError::Journal(e.to_string()))?;
-            line.push('\n');
-            file.write_all(line.as_bytes()).and_then(|()| file.flush()).map_err(io)?;
+        // build's format; else a torn last line is cut off.
+        let fresh = !found.header && found.entries == 0;
+        if fresh || found.torn.is_some() {
+            file.set_len(if fresh { 0 } else { found.valid_len }).map_err(io)?;
         }
-        Ok((Self { path, file }, model, entries, found.torn))
+        let mut journal = Self { path, file };
+        if fresh {
+            journal.write_line(&Header { journal: JOURNAL_KIND.to_string(), format: JOURNAL_FORMAT })?;
+        }
+        Ok((journal, model, found.torn))
     }
 
     pub fn path(&self) -> &Path {
@@ -167,7 +158,12 @@ impl Journal {
 
     /// Appends one entry and flushes it to the OS.
     pub fn append(&mut self, entry: &JournalEntry) -> Result<(), SessionError> {
-        let mut line = serde_json::to_string(entry).map_err(|e| SessionError::Journal(e.to_string()))?;
+        self.write_line(entry)
+    }
+
+    /// One JSON line, flushed to the OS.
+    fn write_line(&mut self, value: &impl Serialize) -> Result<(), SessionError> {
+        let mut line = serde_json::to_string(value).map_err(|e| SessionError::Journal(e.to_string()))?;
         line.push('\n');
         self.file
             .write_all(line.as_bytes())

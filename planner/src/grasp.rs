@@ -1,5 +1,8 @@
 //! Grasps on a segment in the style of the PR2 cluster grasp planner (Hsiao et al., IROS 2010).
 //!
+//! Points standing apart from the rest (a depth pixel that noise carried into the segment) are
+//! dropped first: the part's extents come from its extreme points.
+//!
 //! The segment's principal axes (PCA) and its surface normal give approach directions: along
 //! the normal (face-on, closing across the part's narrow in-plane width) and along the in-plane
 //! axes (edge grasps, closing across the part's thickness). For each approach the gripper is
@@ -14,7 +17,9 @@
 //! direction (fingers at +-y), z = x cross y; the origin is the centre between the finger pads.
 
 use std::collections::BTreeMap;
+use std::num::NonZeroUsize;
 
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
@@ -145,6 +150,38 @@ pub fn principal_axes(points: &[Point3<f64>]) -> Option<PrincipalAxes> {
     idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
     let axes = idx.map(|i| eig.eigenvectors.column(i).into_owned().normalize());
     Some((Point3::from(c), axes, idx.map(|i| eig.eigenvalues[i])))
+}
+
+/// Neighbours a point's spacing is measured to, and how far past the typical spacing a point
+/// may lie before it counts as isolated; isolated points are dropped only beyond
+/// [`ISOLATED_MIN_M`] from their neighbours, so a sparse part keeps all of its points.
+const ISOLATED_NEIGHBOURS: usize = 3;
+const ISOLATED_SPACING_FACTOR: f64 = 4.0;
+const ISOLATED_MIN_M: f64 = 0.01;
+
+/// The points less those standing apart from the rest (statistical outlier removal, as PCL's
+/// filter of that name): a point whose [`ISOLATED_NEIGHBOURS`]-th nearest neighbour is
+/// farther than [`ISOLATED_SPACING_FACTOR`] times the median such distance, and farther than
+/// [`ISOLATED_MIN_M`]. Extents (the part's box, the footprint, the slides) are taken from
+/// the extreme points, so one depth pixel of the face behind a drawer's handle that noise
+/// lifted 5 mm into the handle's region grew the handle's box by a centimetre and rejected
+/// every grasp across the bar (only edge grasps were left, none of which the arm reaches).
+fn without_isolated_points(pts: Vec<Point3<f64>>) -> Vec<Point3<f64>> {
+    if pts.len() <= 2 * ISOLATED_NEIGHBOURS {
+        return pts;
+    }
+    let coords: Vec<[f64; 3]> = pts.iter().map(|p| [p.x, p.y, p.z]).collect();
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&coords);
+    let k = NonZeroUsize::new(ISOLATED_NEIGHBOURS + 1).unwrap_or(NonZeroUsize::MIN);
+    // Squared distance to the k-th neighbour (the first found is the point itself).
+    let spacing_sq: Vec<f64> = coords
+        .par_iter()
+        .map(|q| tree.nearest_n::<SquaredEuclidean>(q, k).iter().map(|m| m.distance).fold(0.0, f64::max))
+        .collect();
+    let mut sorted = spacing_sq.clone();
+    sorted.sort_by(f64::total_cmp);
+    let limit_sq = (sorted[sorted.len() / 2] * ISOLATED_SPACING_FACTOR.powi(2)).max(ISOLATED_MIN_M.powi(2));
+    pts.into_iter().zip(spacing_sq).filter(|(_, d)| *d <= limit_sq).map(|(p, _)| p).collect()
 }
 
 /// Sensor noise allowance of the part's bounding box, metres.
@@ -403,6 +440,7 @@ pub fn plan_grasps(
         .ok_or_else(|| PlannerError::invalid("plane_normal", "must be a finite non-zero vector"))?;
     let stride = segment.len().div_ceil(options.max_points.max(10));
     let pts: Vec<Point3<f64>> = segment.iter().step_by(stride).copied().collect();
+    let pts = without_isolated_points(pts);
     let Some((c, axes, _)) = principal_axes(&pts) else {
         return Err(PlannerError::invalid("segment", "degenerate"));
     };

@@ -368,3 +368,46 @@ fn a_stretch_of_a_wheel_rim_is_grasped_along_the_wheel_axis() {
     }
     assert_eq!(with_face, 10, "grasps along the wheel's axis in {with_face} of 10 draws");
 }
+
+/// The handle region the session sent for the simulated drawer in a run whose pick failed (see
+/// tests/data/README.md): bar, posts and one pixel of the drawer's face that depth noise lifted
+/// into the region, 1.8 cm from every other point. That pixel grew the part's box over the
+/// bar and cost it every grasp across the bar; the grasps must be those of the region without
+/// it.
+#[test]
+fn a_lone_noise_point_does_not_cost_a_handle_its_grasps_across_the_bar() {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/drawer_handle_region.txt")).unwrap();
+    let mut rows = text.lines().filter(|l| !l.starts_with('#')).map(|l| {
+        let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        Vector3::new(v[0], v[1], v[2])
+    });
+    let normal = rows.next().unwrap();
+    let region: Vec<Point3<f64>> = rows.map(Point3::from).collect();
+    let nearest = |i: usize| {
+        region.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, q)| (q - region[i]).norm()).fold(f64::MAX, f64::min)
+    };
+    let lone: Vec<usize> = (0..region.len()).filter(|&i| nearest(i) > 0.015).collect();
+    assert_eq!(lone.len(), 1, "the recorded region has one point standing apart");
+    let clean: Vec<Point3<f64>> =
+        region.iter().enumerate().filter(|(i, _)| !lone.contains(i)).map(|(_, p)| *p).collect();
+    let options = GraspOptions { max_grasps: 60, ..GraspOptions::default() };
+    let across_bar = |points: &[Point3<f64>]| -> Vec<Grasp> {
+        plan_grasps(points, &normal, None, &options)
+            .unwrap()
+            .into_iter()
+            // Approaching the face, the fingers closing across the bar (it runs along y).
+            .filter(|g| g.family == "face" && (g.base_from_tool.rotation * Vector3::y()).z.abs() > 0.9)
+            .collect()
+    };
+    let (noisy, expected) = (across_bar(&region), across_bar(&clean));
+    assert!(!expected.is_empty(), "the clean region has grasps across the bar");
+    assert_eq!(noisy.len(), expected.len(), "grasps across the bar with the lone point");
+    for (g, e) in noisy.iter().zip(&expected) {
+        assert!((g.base_from_tool.translation.vector - e.base_from_tool.translation.vector).norm() < 1e-9);
+        assert!(g.base_from_tool.rotation.angle_to(&e.base_from_tool.rotation) < 1e-9);
+    }
+    // The best one holds the bar's middle (the bar's axis: y = -0.2, z = 0.953).
+    let best = expected[0].base_from_tool.translation.vector;
+    assert!((best.y + 0.2).abs() < 0.01 && (best.z - 0.953).abs() < 0.005, "best grasp across the bar at {best:?}");
+}

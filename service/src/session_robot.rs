@@ -578,11 +578,22 @@ impl SessionApi {
             }
         }
         let Some((i, approach, _)) = best else {
-            return Err(ServiceError::FailedPrecondition(format!(
-                "none of the {} best grasps is reachable{}",
-                order.len().min(MAX_GRASP_TRIES),
-                last.map(|e| format!(": {e}")).unwrap_or_default()
-            )));
+            return Err(ServiceError::FailedPrecondition(if order.is_empty() {
+                // Nothing was planned: the reach check's own reason is all there is to say.
+                let guard = robot.lock();
+                let why = guard.grasps.iter().map(|g| g.unreachable_reason.as_str()).find(|r| !r.is_empty());
+                format!(
+                    "none of the {} grasp candidates is within the arm's reach{}",
+                    guard.grasps.len(),
+                    why.map(|w| format!(" (the best: {w})")).unwrap_or_default()
+                )
+            } else {
+                format!(
+                    "none of the {} best grasps is reachable{}",
+                    order.len().min(MAX_GRASP_TRIES),
+                    last.map(|e| format!(": {e}")).unwrap_or_default()
+                )
+            }));
         };
         robot.lock().approach = Some((i, approach));
         self.session.update(&Update::GraspPicked(i))?;

@@ -156,7 +156,7 @@ pub fn principal_axes(points: &[Point3<f64>]) -> Option<PrincipalAxes> {
 /// may lie before it counts as isolated; isolated points are dropped only beyond
 /// [`ISOLATED_MIN_M`] from their neighbours, so a sparse part keeps all of its points.
 const ISOLATED_NEIGHBOURS: usize = 3;
-const ISOLATED_SPACING_FACTOR: f64 = 4.0;
+const ISOLATED_SPACING_FACTOR: f64 = 5.0;
 const ISOLATED_MIN_M: f64 = 0.01;
 
 /// The points less those standing apart from the rest (statistical outlier removal, as PCL's

@@ -181,7 +181,13 @@ fn without_isolated_points(pts: Vec<Point3<f64>>) -> Vec<Point3<f64>> {
     let mut sorted = spacing_sq.clone();
     sorted.sort_by(f64::total_cmp);
     let limit_sq = (sorted[sorted.len() / 2] * ISOLATED_SPACING_FACTOR.powi(2)).max(ISOLATED_MIN_M.powi(2));
-    pts.into_iter().zip(spacing_sq).filter(|(_, d)| *d <= limit_sq).map(|(p, _)| p).collect()
+    let n = pts.len();
+    let kept: Vec<Point3<f64>> =
+        pts.into_iter().zip(spacing_sq).filter(|(_, d)| *d <= limit_sq).map(|(p, _)| p).collect();
+    if kept.len() < n {
+        tracing::debug!(dropped = n - kept.len(), of = n, limit_m = limit_sq.sqrt(), "isolated points dropped");
+    }
+    kept
 }
 
 /// Sensor noise allowance of the part's bounding box, metres.

@@ -582,11 +582,13 @@ impl SessionApi {
                 // Nothing was planned: the reach check's own reason is all there is to say.
                 let guard = robot.lock();
                 let why = guard.grasps.iter().map(|g| g.unreachable_reason.as_str()).find(|r| !r.is_empty());
-                format!(
-                    "none of the {} grasp candidates is within the arm's reach{}",
-                    guard.grasps.len(),
-                    why.map(|w| format!(" (the best: {w})")).unwrap_or_default()
-                )
+                match guard.grasps.len() {
+                    0 => "the grasp planner found no grasp on the segment".to_string(),
+                    n => format!(
+                        "none of the {n} grasp candidates is within the arm's reach{}",
+                        why.map(|w| format!(" (the best: {w})")).unwrap_or_default()
+                    ),
+                }
             } else {
                 format!(
                     "none of the {} best grasps is reachable{}",

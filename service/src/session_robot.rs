@@ -268,6 +268,32 @@ fn spread(points: &[NPoint3<f64>]) -> (NVector3<f64>, nalgebra::SymmetricEigen<f
     (c, cov.symmetric_eigen())
 }
 
+/// A segment is a face, that a handle can stand out of, when its spread along its normal is
+/// at most this share of its spread along its second axis (variances). The busy box's faces
+/// measure 0.0008-0.08; the tiles the manual supervisor paints over a valve's rim 0.53-0.68.
+const FACE_FLATNESS_MAX: f64 = 0.25;
+
+/// Whether the points lie about a plane. The tiles the manual supervisor paints over a valve's
+/// rim do not: two directions fit them about equally well, and the least one turned by 150
+/// degrees from one frame to the next (1 run in 12), leaving no grasp that turned the wheel.
+fn is_face(points: &[NPoint3<f64>]) -> bool {
+    let mut e: Vec<f64> = spread(points).1.eigenvalues.iter().copied().collect();
+    e.sort_by(f64::total_cmp);
+    e[0] <= FACE_FLATNESS_MAX * e[1]
+}
+
+/// For a segment that is no face, the surface the hand meets at a revolute part's grasp point:
+/// the rim's outside, away from the axis (the direction the least spread gave in the runs
+/// that worked). None when the point is on the axis or the joint is not revolute.
+fn radial_normal(a: &Affordance) -> Option<NVector3<f64>> {
+    if a.joint != JointType::Revolute {
+        return None;
+    }
+    let axis = NVector3::from(a.axis_direction).try_normalize(1e-9)?;
+    let out = NVector3::from(a.grasp_point_m) - NVector3::from(a.axis_point_m);
+    (out - axis * out.dot(&axis)).try_normalize(0.01)
+}
+
 /// A point set much longer than it is wide (a bar, not a knob).
 fn elongated(points: &[NPoint3<f64>]) -> bool {
     let mut e: Vec<f64> = spread(points).1.eigenvalues.iter().copied().collect();
@@ -336,6 +362,11 @@ impl SessionApi {
         let Some(grasp) = state.affordance.map(|a| NPoint3::from(a.grasp_point_m)) else {
             return Ok(GraspRegion { touchable: segment.clone(), points: segment, normal });
         };
+        let face = is_face(&segment);
+        let normal = match state.affordance.as_ref().filter(|_| !face) {
+            Some(a) => radial_normal(a).unwrap_or(normal),
+            None => normal,
+        };
         let centroid = segment.iter().fold(NVector3::zeros(), |a, p| a + p.coords) / segment.len() as f64;
         let id = state.selection_id.unwrap_or_default();
         let s = self.perception.sessions().get(id)?;
@@ -369,7 +400,7 @@ impl SessionApi {
         // (a box's sides as the fingers straddle its top); the other links may not.
         let mut touchable = segment.clone();
         touchable.extend(ball);
-        let points = if protruding.len() >= MIN_REGION_POINTS && elongated(&protruding) {
+        let points = if face && protruding.len() >= MIN_REGION_POINTS && elongated(&protruding) {
             protruding
         } else {
             region.extend(protruding);
@@ -981,4 +1012,69 @@ pub(crate) fn points_in_base(
 /// A point as the wire's float32 clouds carry it.
 pub(crate) fn wire_point(p: &NPoint3<f64>) -> [f32; 3] {
     [p.x as f32, p.y as f32, p.z as f32]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The camera side (-x) of a wheel's rim: a torus of major radius `major_m` and tube
+    /// `tube_m` about the axis x, on a regular grid of angles.
+    fn wheel_front(major_m: f64, tube_m: f64) -> Vec<NPoint3<f64>> {
+        let mut out = Vec::new();
+        for i in 0..360 {
+            let a = std::f64::consts::TAU * f64::from(i) / 360.0;
+            for j in 0..=12 {
+                let b = std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * f64::from(j) / 12.0;
+                let radial = NVector3::new(0.0, a.cos(), a.sin());
+                let normal = radial * b.cos() + NVector3::new(-1.0, 0.0, 0.0) * b.sin().abs();
+                out.push(NPoint3::from(radial * major_m + normal * tube_m));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_face_is_flat_and_the_manual_selection_on_a_valve_rim_is_not() {
+        // A drawer's front, 25 x 37 cm, with 2 mm of depth ripple.
+        let front: Vec<NPoint3<f64>> = (0..50)
+            .flat_map(|i| (0..74).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                NPoint3::new(0.002 * f64::from((i * 7 + j * 3) % 5) / 4.0, 0.005 * f64::from(i), 0.005 * f64::from(j))
+            })
+            .collect();
+        assert!(is_face(&front));
+        // The whole wheel, as the approve level's segment has it.
+        assert!(is_face(&wheel_front(0.12, 0.01)));
+        // The tiles the manual supervisor painted over the valve's rim, recorded from a run.
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/valve_manual_segment.txt"))
+            .unwrap_or_else(|e| panic!("valve_manual_segment.txt: {e}"));
+        let rim: Vec<NPoint3<f64>> = text
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| {
+                let v: Vec<f64> = l.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+                NPoint3::new(v[0], v[1], v[2])
+            })
+            .collect();
+        assert_eq!(rim.len(), 1393);
+        assert!(!is_face(&rim));
+    }
+
+    #[test]
+    fn the_normal_of_a_rim_is_away_from_the_axis() {
+        let valve = Affordance {
+            joint: JointType::Revolute,
+            axis_point_m: [0.77, 0.17, 1.12],
+            axis_direction: [1.0, 0.0, 0.0],
+            grasp_point_m: [0.765, 0.052, 1.119],
+            force_direction: [0.0, 0.0, 1.0],
+            goal: 1.0,
+        };
+        let n = radial_normal(&valve).expect("a grasp point off the axis has an outside");
+        assert!((n - NVector3::new(0.0, -1.0, 0.0)).norm() < 0.01, "{n:?}");
+        // On the axis there is no outside; a drawer has none either.
+        assert!(radial_normal(&Affordance { grasp_point_m: [0.7, 0.17, 1.12], ..valve }).is_none());
+        assert!(radial_normal(&Affordance { joint: JointType::Prismatic, ..valve }).is_none());
+    }
 }

@@ -354,7 +354,8 @@ impl SessionApi {
     /// What the fingers should close on: the frozen frame's points within
     /// [`GRASP_REGION_RADIUS_M`] of the affordance's grasp point that are on the segment or
     /// stand out of its plane towards the camera (a drawer's handle, a knob); with too few,
-    /// the whole segment. Also the segment plane's normal (towards the camera).
+    /// the whole segment. Also the segment plane's normal (towards the camera); for a segment
+    /// that is no face, grasped on a revolute part, the direction from the axis to the point.
     fn grasp_region_in_base(&self, state: &WorldState) -> Result<GraspRegion, ServiceError> {
         let (segment, eye) = self.segment_in_base(state)?;
         let normal = plane_normal(&segment, &eye)

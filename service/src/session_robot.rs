@@ -224,8 +224,17 @@ fn planned(plan_id: u64, t: Option<&pb::PlannedTrajectory>) -> Planned {
     Planned { plan_id, duration_s, waypoints, end_positions: end, path }
 }
 
-/// The unit normal of a point set (smallest principal direction), pointing at `eye`.
-fn plane_normal(points: &[NPoint3<f64>], eye: &NPoint3<f64>) -> Option<NVector3<f64>> {
+/// A segment's plane, from one principal-axes decomposition of its points.
+struct SegmentPlane {
+    centroid: NVector3<f64>,
+    /// Unit, the smallest principal direction, pointing at the eye.
+    normal: NVector3<f64>,
+    /// Whether the points lie about that plane ([`FACE_FLATNESS_MAX`]).
+    face: bool,
+}
+
+/// The plane of a point set seen from `eye`; None with fewer than three points.
+fn segment_plane(points: &[NPoint3<f64>], eye: &NPoint3<f64>) -> Option<SegmentPlane> {
     if points.len() < 3 {
         return None;
     }
@@ -233,7 +242,12 @@ fn plane_normal(points: &[NPoint3<f64>], eye: &NPoint3<f64>) -> Option<NVector3<
     let i = eig.eigenvalues.imin();
     let n = eig.eigenvectors.column(i).into_owned();
     let n = if n.dot(&(eye.coords - c)) < 0.0 { -n } else { n };
-    (n.norm() > 0.5).then(|| n.normalize())
+    let v = sorted_variances(&eig);
+    (n.norm() > 0.5).then(|| SegmentPlane {
+        centroid: c,
+        normal: n.normalize(),
+        face: v[0] <= FACE_FLATNESS_MAX * v[1],
+    })
 }
 
 /// What the hand closes on (grasp candidates come from `points`, whose plane has `normal`)
@@ -270,16 +284,16 @@ fn spread(points: &[NPoint3<f64>]) -> (NVector3<f64>, nalgebra::SymmetricEigen<f
 
 /// A segment is a face, that a handle can stand out of, when its spread along its normal is
 /// at most this share of its spread along its second axis (variances). The busy box's faces
-/// measure 0.0008-0.08; the tiles the manual supervisor paints over a valve's rim 0.53-0.68.
+/// measure 0.0008-0.08; the tiles the manual supervisor paints over a valve's rim 0.53-0.68:
+/// two directions fit those about equally well, and the least one turned by 150 degrees from
+/// one frame to the next (1 run in 12), leaving no grasp that turned the wheel.
 const FACE_FLATNESS_MAX: f64 = 0.25;
 
-/// Whether the points lie about a plane. The tiles the manual supervisor paints over a valve's
-/// rim do not: two directions fit them about equally well, and the least one turned by 150
-/// degrees from one frame to the next (1 run in 12), leaving no grasp that turned the wheel.
-fn is_face(points: &[NPoint3<f64>]) -> bool {
-    let mut e: Vec<f64> = spread(points).1.eigenvalues.iter().copied().collect();
-    e.sort_by(f64::total_cmp);
-    e[0] <= FACE_FLATNESS_MAX * e[1]
+/// The variances along the principal axes, least first.
+fn sorted_variances(eig: &nalgebra::SymmetricEigen<f64, nalgebra::U3>) -> [f64; 3] {
+    let mut v = [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]];
+    v.sort_by(f64::total_cmp);
+    v
 }
 
 /// For a segment that is no face, the surface the hand meets at a revolute part's grasp point:
@@ -296,9 +310,8 @@ fn radial_normal(a: &Affordance) -> Option<NVector3<f64>> {
 
 /// A point set much longer than it is wide (a bar, not a knob).
 fn elongated(points: &[NPoint3<f64>]) -> bool {
-    let mut e: Vec<f64> = spread(points).1.eigenvalues.iter().copied().collect();
-    e.sort_by(|a, b| b.total_cmp(a));
-    e[1] > 0.0 && (e[0] / e[1]).sqrt() >= HANDLE_ASPECT
+    let v = sorted_variances(&spread(points).1);
+    v[1] > 0.0 && (v[2] / v[1]).sqrt() >= HANDLE_ASPECT
 }
 
 /// The motion the affordance asks for, signed so the part first moves along the force.
@@ -358,17 +371,15 @@ impl SessionApi {
     /// that is no face, grasped on a revolute part, the direction from the axis to the point.
     fn grasp_region_in_base(&self, state: &WorldState) -> Result<GraspRegion, ServiceError> {
         let (segment, eye) = self.segment_in_base(state)?;
-        let normal = plane_normal(&segment, &eye)
+        let SegmentPlane { centroid, normal, face } = segment_plane(&segment, &eye)
             .ok_or_else(|| ServiceError::FailedPrecondition("the segment has too few points for grasps".into()))?;
         let Some(grasp) = state.affordance.map(|a| NPoint3::from(a.grasp_point_m)) else {
             return Ok(GraspRegion { touchable: segment.clone(), points: segment, normal });
         };
-        let face = is_face(&segment);
         let normal = match state.affordance.as_ref().filter(|_| !face) {
             Some(a) => radial_normal(a).unwrap_or(normal),
             None => normal,
         };
-        let centroid = segment.iter().fold(NVector3::zeros(), |a, p| a + p.coords) / segment.len() as f64;
         let id = state.selection_id.unwrap_or_default();
         let s = self.perception.sessions().get(id)?;
         let s = affordance::lock(&s);
@@ -1035,6 +1046,10 @@ mod tests {
         out
     }
 
+    fn face(points: &[NPoint3<f64>]) -> bool {
+        segment_plane(points, &NPoint3::new(-1.0, 0.0, 1.5)).expect("enough points").face
+    }
+
     #[test]
     fn a_face_is_flat_and_the_manual_selection_on_a_valve_rim_is_not() {
         // A drawer's front, 25 x 37 cm, with 2 mm of depth ripple.
@@ -1044,9 +1059,9 @@ mod tests {
                 NPoint3::new(0.002 * f64::from((i * 7 + j * 3) % 5) / 4.0, 0.005 * f64::from(i), 0.005 * f64::from(j))
             })
             .collect();
-        assert!(is_face(&front));
+        assert!(face(&front));
         // The whole wheel, as the approve level's segment has it.
-        assert!(is_face(&wheel_front(0.12, 0.01)));
+        assert!(face(&wheel_front(0.12, 0.01)));
         // The tiles the manual supervisor painted over the valve's rim, recorded from a run.
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/valve_manual_segment.txt"))
             .unwrap_or_else(|e| panic!("valve_manual_segment.txt: {e}"));
@@ -1059,7 +1074,7 @@ mod tests {
             })
             .collect();
         assert_eq!(rim.len(), 1393);
-        assert!(!is_face(&rim));
+        assert!(!face(&rim));
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Tests of `surrogate_perception::fitting`: circle methods, 3D circles at Kinect range, lines,
 //! hypotheses, edge linking, errors. Fixed seeds; accuracy figures are printed (`--nocapture`).
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use nalgebra::{Vector2, Vector3};
 use rand::Rng;
@@ -652,6 +652,52 @@ fn no_model_is_explicit() {
     let chain = chain_of(line);
     let result = fit_joint_models(&[chain], &segment, &params).expect("fit");
     assert_eq!(result.no_model, Some(NoModelReason::NoBoundaryLine), "{:?}", result.hypotheses);
+}
+
+/// A segment seen nearly edge-on gets no model, not hypotheses built on a plane, extent and
+/// boundary the sensor hardly saw (on the busy box: flaps at 78-89 deg were fitted 90 deg off
+/// or not at all).
+#[test]
+fn a_segment_seen_edge_on_gets_no_model() {
+    let spec = ArcSpec {
+        center_m: Vector3::new(0.0, 0.0, 1.0),
+        axis: -Vector3::z(),
+        radius_m: 0.15,
+        start_rad: 0.0,
+        span_rad: TAU,
+    };
+    let mut rng = synthetic::rng(71);
+    let chains = [chain_of(synthetic::arc_points(&spec, 200, 0.0005, &mut rng))];
+    let face_on = wheel_segment(&spec);
+    let params = ModelFitParams::default();
+    let result = fit_joint_models(&chains, &face_on, &params).expect("fit");
+    assert!(result.no_model.is_none(), "{:?}", result.no_model);
+    assert!(face_on.incidence_rad(face_on.plane_normal.normalize()) < 1e-9);
+
+    // The same segment with its normal turned about x: the line of sight is +z.
+    let turned = |deg: f64| {
+        let a = deg.to_radians();
+        SegmentInfo { plane_normal: Vector3::new(0.0, a.sin(), -a.cos()), ..face_on.clone() }
+    };
+    for deg in [76.0, 85.0, 90.0] {
+        let s = turned(deg);
+        assert!((s.incidence_rad(s.plane_normal).to_degrees() - deg).abs() < 1e-9);
+        let result = fit_joint_models(&chains, &s, &params).expect("fit");
+        assert_eq!(result.no_model, Some(NoModelReason::SeenEdgeOn), "{deg} deg");
+        assert!(result.hypotheses.is_empty());
+    }
+    for deg in [30.0, 60.0, 74.0] {
+        let result = fit_joint_models(&chains, &turned(deg), &params).expect("fit");
+        assert_ne!(result.no_model, Some(NoModelReason::SeenEdgeOn), "{deg} deg");
+    }
+    // pi/2 fits whatever the view.
+    let any_view = ModelFitParams { max_incidence_rad: FRAC_PI_2, ..ModelFitParams::default() };
+    let result = fit_joint_models(&chains, &turned(85.0), &any_view).expect("fit");
+    assert_ne!(result.no_model, Some(NoModelReason::SeenEdgeOn));
+    for bad in [0.0, -0.1, 2.0, f64::NAN] {
+        let params = ModelFitParams { max_incidence_rad: bad, ..ModelFitParams::default() };
+        assert_eq!(fit_joint_models(&chains, &face_on, &params).expect_err("param").parameter(), "max_incidence_rad");
+    }
 }
 
 // ---------------------------------------------------------------- edge linking

@@ -238,12 +238,19 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
     // Each case, not only the median: a hinge 90 degrees off or none at all counts as a miss.
     // 18 of 24 at the time of writing. Five flaps are opened 0.37-0.68 rad, about the camera's
-    // own depression: seen nearly edge-on, the lid is a sliver of 144-345 pixels, taken for a
-    // lever bar (three) or without a straight boundary edge (two). The sixth miss, opened
-    // 1.54 rad, is one plane with the box's back wall and shows no straight boundary edge.
+    // own depression: seen nearly edge-on, the lid is a sliver of 144-345 pixels (0.11-0.48
+    // IoU with the lid). Four of them are seen 78-89 deg from face-on and get no model
+    // (`SeenEdgeOn`, or no straight boundary edge); the fifth, whose sliver's plane comes out
+    // at 62 deg, is taken for a lever bar, 90 deg off. The sixth miss, opened 1.54 rad, is one
+    // plane with the box's back wall and shows no straight boundary edge.
     let within = fig.hinge_axis_deg.iter().filter(|&&e| e <= 5.0).count();
     let cases = fig.hinge_axis_deg.len() + fig.hinge_no_model;
     assert!(within * 4 >= cases * 3, "hinge axes within 5 deg in {within} of {cases} cases");
+    // A miss should be "no model", which the supervisor sees, rather than an axis that looks
+    // as good as a right one: one wrong axis at the time of writing (three before flaps seen
+    // edge-on got no model).
+    let wrong = fig.hinge_axis_deg.iter().filter(|&&e| e > 5.0).count();
+    assert!(wrong <= 1, "{wrong} hinge axes more than 5 deg off (of {cases} cases; {} no model)", fig.hinge_no_model);
     // And on the hinge, not on the free edge (the busy box's flaps show no hinge edge: 208-236
     // mm off before the segment's far side was offered). 74 mm at the time of writing: a lid
     // opened near 90 degrees is one plane with the box's back wall, whose top 6-7 cm the

@@ -288,6 +288,7 @@ use surrogate_imgproc::{CannyParams, canny_rgb8};
 use surrogate_perception::articulation::{self, ArticulationParams, JointClass as AClass, PoseSample};
 use surrogate_perception::fitting::{
     self, CircleMethod as FMethod, EdgeLiftParams, FitError, JointKind as FKind, LinkParams, ModelFitParams,
+    NoModelReason,
 };
 use surrogate_perception::tracking::{TrackState as TState, Tracker, TrackerParams};
 use surrogate_proto::v1::{
@@ -367,6 +368,7 @@ pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> 
                 }
                 e => ServiceError::invalid(e.parameter(), e.to_string()),
             })?;
+        let incidence_deg = fit.incidence_rad.to_degrees();
         let result = fit.result;
         let base = s.frame.base_from_camera;
         let in_base_p = |p: &NVector3<f64>| base.map(|b| nv(&(b * NPoint3::from(*p)).coords));
@@ -413,7 +415,16 @@ pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> 
                         .take(6)
                         .map(|rj| format!("chain {}: {:?}", rj.chain_index, rj.reasons))
                         .collect();
-                    if why.is_empty() { format!("{r:?}") } else { format!("{r:?}; {}", why.join("; ")) }
+                    if r == NoModelReason::SeenEdgeOn {
+                        format!(
+                            "{r:?}: the segment's plane is seen {incidence_deg:.0} deg from face-on (the limit is {:.0}); view it more face-on",
+                            params.max_incidence_rad.to_degrees()
+                        )
+                    } else if why.is_empty() {
+                        format!("{r:?}")
+                    } else {
+                        format!("{r:?}; {}", why.join("; "))
+                    }
                 })
                 .unwrap_or_default(),
             edge_points: fit.edge_pixels as u64,

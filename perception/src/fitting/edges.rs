@@ -147,6 +147,9 @@ pub struct SegmentFit {
     /// Edge pixels lifted near the segment, and the chains they linked into.
     pub edge_pixels: usize,
     pub chains: usize,
+    /// How obliquely the segment's plane is seen: 0 face-on, pi/2 edge-on (see
+    /// [`ModelFitParams::max_incidence_rad`]).
+    pub incidence_rad: f64,
 }
 
 /// Lifts the edges near the segment, links them and fits joint models against the
@@ -192,5 +195,6 @@ pub fn fit_segment(
         points_m: Some(points),
     };
     let result = fit_joint_models(&chains, &segment, model)?;
-    Ok(SegmentFit { result, edge_pixels: edges.len(), chains: chains.len() })
+    let incidence_rad = segment.incidence_rad(plane.normal());
+    Ok(SegmentFit { result, edge_pixels: edges.len(), chains: chains.len(), incidence_rad })
 }

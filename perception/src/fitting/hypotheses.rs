@@ -66,6 +66,13 @@ impl SegmentInfo {
         })
     }
 
+    /// Angle between the unit plane normal `n` and the line of sight to the centroid (the
+    /// camera is at the origin): 0 face-on, pi/2 edge-on.
+    pub fn incidence_rad(&self, n: Vector3<f64>) -> f64 {
+        let range = self.centroid_m.norm();
+        if range > 0.0 { (n.dot(&self.centroid_m).abs() / range).min(1.0).acos() } else { 0.0 }
+    }
+
     fn validate(&self) -> Result<Vector3<f64>, FitError> {
         let n = unit_direction("segment.plane_normal", self.plane_normal)?;
         check_point("segment.plane_point_m", &self.plane_point_m)?;
@@ -157,6 +164,9 @@ pub struct ModelFitParams {
     pub merge_distance_m: f64,
     pub merge_radius_fraction: f64,
     pub max_hypotheses: usize,
+    /// No model for a segment whose plane normal is farther than this from the line of sight
+    /// to its centroid (0 is face-on).
+    pub max_incidence_rad: f64,
 }
 
 impl Default for ModelFitParams {
@@ -191,6 +201,10 @@ impl Default for ModelFitParams {
             merge_distance_m: 0.01,
             merge_radius_fraction: 0.1,
             max_hypotheses: 12,
+            // The Kinect drops pixels from 70 degrees and all of them by 82 (sim NoiseModel).
+            // On the busy box, every flap beyond this was fitted 90 degrees off or not at all
+            // (78-89 degrees; segments 0.16-0.48 IoU), every part fitted well was within 62.
+            max_incidence_rad: 75_f64.to_radians(),
         }
     }
 }
@@ -229,6 +243,12 @@ impl ModelFitParams {
             if !(value.is_finite() && (0.0..=1.0).contains(&value)) {
                 return Err(FitError::invalid(name, format!("{value} must lie in [0, 1]")));
             }
+        }
+        if !(self.max_incidence_rad.is_finite() && self.max_incidence_rad > 0.0 && self.max_incidence_rad <= 0.5 * PI) {
+            return Err(FitError::invalid(
+                "max_incidence_rad",
+                format!("{} must lie in (0, pi/2] (pi/2 fits whatever the view)", self.max_incidence_rad),
+            ));
         }
         if !(self.plane_tilt_tolerance_rad.is_finite() && (0.0..=0.5 * PI).contains(&self.plane_tilt_tolerance_rad)) {
             return Err(FitError::invalid(
@@ -357,6 +377,10 @@ pub enum NoModelReason {
     AllRejected,
     /// Straight edges passed but none lies on the segment boundary or along the segment.
     NoBoundaryLine,
+    /// The segment's plane is seen more obliquely than `max_incidence_rad`: the sensor
+    /// returns depth for a sliver of it, so its plane, extent and boundary, on which every
+    /// hypothesis rests, are not known. The supervisor views it more face-on.
+    SeenEdgeOn,
 }
 
 /// The result of [`fit_joint_models`]: ranked hypotheses, or the reason there are none.
@@ -484,6 +508,9 @@ pub fn fit_joint_models(
     let no_model = |reason, rejections| ModelFitResult { hypotheses: Vec::new(), no_model: Some(reason), rejections };
     if chains.is_empty() {
         return Ok(no_model(NoModelReason::NoChains, Vec::new()));
+    }
+    if segment.incidence_rad(normal) > params.max_incidence_rad {
+        return Ok(no_model(NoModelReason::SeenEdgeOn, Vec::new()));
     }
     let given = GivenPlane {
         normal,

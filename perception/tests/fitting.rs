@@ -442,6 +442,62 @@ fn a_flap_hinge_without_an_edge_is_the_far_side_of_the_segment() {
     assert!(tilted >= 10, "only {tilted} tilted flaps");
 }
 
+/// A lid opened flush with the wall behind it: the segment takes in the wall's top beyond
+/// the hinge (6-7 cm of it on the busy box), so the segment's far side is no hinge; the
+/// straight edge where lid and wall meet, across the segment, is.
+#[test]
+fn a_lid_flush_with_the_wall_behind_it_hinges_at_the_edge_across_the_segment() {
+    for seed in 0..20 {
+        let flap = flap(43_000 + seed, true);
+        let mut points = flap.segment.points_m.clone().expect("points");
+        let c = flap.segment.centroid_m;
+        let off = |p: &Vector3<f64>| {
+            let r = p - flap.hinge_point;
+            (r - flap.hinge_direction * r.dot(&flap.hinge_direction)).norm()
+        };
+        // From the hinge towards the free edge, in the lid's plane.
+        let r = c - flap.hinge_point;
+        let v = (r - flap.hinge_direction * r.dot(&flap.hinge_direction)).normalize();
+        let mut rng = synthetic::rng(43_500 + seed);
+        let wall_centre = c - (0.08 + 0.025) * v;
+        points.extend(synthetic::rectangle_points(
+            wall_centre,
+            flap.hinge_direction,
+            v,
+            [0.12, 0.025],
+            0.008,
+            0.001,
+            &mut rng,
+        ));
+        let mut segment = SegmentInfo::from_points(points).expect("segment");
+        segment.plane_normal_std_rad = 0.5_f64.to_radians();
+        let result = fit_joint_models(&flap.chains, &segment, &ModelFitParams::default()).expect("fit");
+        let parallel: Vec<(Vector3<f64>, &JointHypothesis)> = result
+            .hypotheses
+            .iter()
+            .filter_map(|h| match h.kind {
+                JointKind::Revolute { axis_point_m, axis_direction }
+                    if angle_between_lines(&axis_direction, &flap.hinge_direction) <= 5_f64.to_radians() =>
+                {
+                    Some((axis_point_m, h))
+                }
+                _ => None,
+            })
+            .collect();
+        let list = || parallel.iter().map(|(p, h)| format!("{:.3} m: {}", off(p), h.description)).collect::<Vec<_>>();
+        // At the hinge within the points' spacing; none at the wall's far end, 5 cm beyond.
+        assert!(parallel.iter().any(|(p, _)| off(p) < 0.012), "seed {seed}: {:#?}", list());
+        assert!(parallel.iter().all(|(p, _)| (off(p) - 0.05).abs() > 0.02), "seed {seed}: {:#?}", list());
+        // Grasped at the free edge, 0.16 m from the hinge.
+        let (_, first) = parallel.iter().find(|(p, _)| off(p) < 0.012).expect("at the hinge");
+        assert!(
+            (off(&first.grasp_point_m) - 0.16).abs() < 0.02,
+            "seed {seed}: grasp {:.3} m",
+            off(&first.grasp_point_m)
+        );
+    }
+}
+
 #[test]
 fn flap_without_segment_points_still_finds_the_hinge() {
     let flap = flap(41_000, false);

@@ -237,12 +237,13 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
     // Each case, not only the median: a hinge 90 degrees off or none at all counts as a miss.
-    // 18 of 24 at the time of writing. Five flaps are opened 0.37-0.68 rad, about the camera's
-    // own depression: seen nearly edge-on, the lid is a sliver of 144-345 pixels (0.11-0.48
-    // IoU with the lid). Four of them are seen 78-89 deg from face-on and get no model
-    // (`SeenEdgeOn`, or no straight boundary edge); the fifth, whose sliver's plane comes out
-    // at 62 deg, is taken for a lever bar, 90 deg off. The sixth miss, opened 1.54 rad, is one
-    // plane with the box's back wall and shows no straight boundary edge.
+    // 19 of 24 at the time of writing. The five misses are flaps opened 0.37-0.68 rad, about
+    // the camera's own depression: seen nearly edge-on, the lid is a sliver of 144-345 pixels
+    // (0.11-0.48 IoU with the lid). Four of them are seen 78-89 deg from face-on and get no
+    // model (`SeenEdgeOn`, or no straight boundary edge); the fifth, whose sliver's plane
+    // comes out at 62 deg, is taken for a lever bar, 90 deg off. (A lid opened 1.54 rad, one
+    // plane with the box's back wall, was a sixth until the edge where the two meet, across
+    // the segment, was taken as a hinge.)
     let within = fig.hinge_axis_deg.iter().filter(|&&e| e <= 5.0).count();
     let cases = fig.hinge_axis_deg.len() + fig.hinge_no_model;
     assert!(within * 4 >= cases * 3, "hinge axes within 5 deg in {within} of {cases} cases");
@@ -252,9 +253,10 @@ fn wheels_and_hinges_from_edges_cpu() {
     let wrong = fig.hinge_axis_deg.iter().filter(|&&e| e > 5.0).count();
     assert!(wrong <= 1, "{wrong} hinge axes more than 5 deg off (of {cases} cases; {} no model)", fig.hinge_no_model);
     // And on the hinge, not on the free edge (the busy box's flaps show no hinge edge: 208-236
-    // mm off before the segment's far side was offered). 74 mm at the time of writing: a lid
+    // mm off before the segment's far side was offered). 72 mm at the time of writing: a lid
     // opened near 90 degrees is one plane with the box's back wall, whose top 6-7 cm the
-    // segment takes in.
+    // segment takes in, and shows no edge where the two meet (two such lids that show one
+    // are 9-10 mm off, 64-74 before the far side moved onto that edge).
     let worst = fig.hinge_offset_mm.iter().copied().fold(0.0, f64::max);
     assert!(worst <= 80.0, "a hinge line {worst:.0} mm from the true axis");
 }

@@ -10,6 +10,9 @@
 //! along its boundary suggests a hinge there, or on the segment's far side from it (the edge
 //! seen is often the free edge: a hinge where lid and box meet in one colour shows none); the
 //! farther of the two from the camera ranks first, as for a flap opened towards the viewer.
+//! A straight edge across the segment with a minority of it beyond (a lid opened flush with
+//! the wall behind it, taken in with it) is a hinge too, and a far side near and parallel to
+//! such an edge moves onto it. A segment seen nearly edge-on gets no model.
 //! Along an elongated segment a straight edge suggests a lever bar
 //! rotating about the segment normal at one end; any such edge also supports a drawer pull
 //! along the segment normal. A single frame cannot tell these apart, so all are offered, ranked,
@@ -142,6 +145,11 @@ pub struct ModelFitParams {
     pub boundary_margin_m: f64,
     /// A line is on the boundary when at most this fraction of segment points lie beyond it.
     pub max_boundary_outside_fraction: f64,
+    /// A line with more beyond it, up to this fraction, that spans at least
+    /// `min_across_span_fraction` of the segment's extent along it, is a hinge between the
+    /// part (the larger side) and a coplanar neighbour ([`EvidenceKind::HingeAcross`]).
+    pub max_across_outside_fraction: f64,
+    pub min_across_span_fraction: f64,
     /// Without segment points: a boundary line lies at least this fraction of the diameter
     /// from the centroid.
     pub min_boundary_distance_fraction: f64,
@@ -159,6 +167,9 @@ pub struct ModelFitParams {
     pub near_hinge_factor: f64,
     pub lever_prior: f64,
     pub prismatic_prior: f64,
+    /// Multiplier of a [`EvidenceKind::HingeAcross`] hypothesis: below a boundary edge's, since
+    /// any straight edge inside a part (a seam, a print) could be taken for one.
+    pub across_prior: f64,
     /// Circles or lines closer than these are one feature and are refitted together.
     pub merge_angle_rad: f64,
     pub merge_distance_m: f64,
@@ -190,6 +201,10 @@ impl Default for ModelFitParams {
             max_line_to_plane_distance_m: 0.03,
             boundary_margin_m: 0.01,
             max_boundary_outside_fraction: 0.1,
+            // On the busy box: a lid opened 1.54 rad takes in the back wall's top, 19% of
+            // the segment, beyond the edge where the two meet.
+            max_across_outside_fraction: 0.35,
+            min_across_span_fraction: 0.6,
             min_boundary_distance_fraction: 0.2,
             lever_min_aspect: 2.5,
             hinge_prior: 0.9,
@@ -197,6 +212,7 @@ impl Default for ModelFitParams {
             near_hinge_factor: 0.8,
             lever_prior: 0.9,
             prismatic_prior: 0.7,
+            across_prior: 0.6,
             merge_angle_rad: 5_f64.to_radians(),
             merge_distance_m: 0.01,
             merge_radius_fraction: 0.1,
@@ -238,7 +254,10 @@ impl ModelFitParams {
             ("near_hinge_factor", self.near_hinge_factor),
             ("lever_prior", self.lever_prior),
             ("prismatic_prior", self.prismatic_prior),
+            ("across_prior", self.across_prior),
             ("max_boundary_outside_fraction", self.max_boundary_outside_fraction),
+            ("max_across_outside_fraction", self.max_across_outside_fraction),
+            ("min_across_span_fraction", self.min_across_span_fraction),
         ] {
             if !(value.is_finite() && (0.0..=1.0).contains(&value)) {
                 return Err(FitError::invalid(name, format!("{value} must lie in [0, 1]")));
@@ -307,6 +326,10 @@ pub enum EvidenceKind {
     /// is then the free edge (a flap's hinge often shows no edge: lid and box meet in one
     /// colour). Its place comes from the segment's extent, not from an edge of its own.
     HingeOppositeEdge,
+    /// A straight edge across the segment with the smaller part of it beyond: the hinge
+    /// between the part and a coplanar neighbour the segment took in with it (a lid opened
+    /// flush with the box's back wall). The part is the larger side.
+    HingeAcross,
     /// A straight edge along an elongated segment (lever bar).
     LeverLine,
     /// Straight in-plane edges of a front face (drawer).
@@ -571,8 +594,9 @@ pub fn fit_joint_models(
         EvidenceKind::Circle { .. } => 0,
         EvidenceKind::HingeLine => 1,
         EvidenceKind::HingeOppositeEdge => 2,
-        EvidenceKind::LeverLine => 3,
-        EvidenceKind::FrontFace => 4,
+        EvidenceKind::HingeAcross => 3,
+        EvidenceKind::LeverLine => 4,
+        EvidenceKind::FrontFace => 5,
     };
     hypotheses.sort_by(|a, b| {
         b.score
@@ -816,6 +840,8 @@ struct Layout {
     near_edge_m: Vector3<f64>,
     /// `Some` when segment points measured it.
     aspect: Option<f64>,
+    /// Share of the segment's points beyond the line (on the smaller side), when measured.
+    outside_fraction: Option<f64>,
 }
 
 fn layout(ctx: &Context, line: &LineFit) -> Layout {
@@ -863,6 +889,7 @@ fn layout(ctx: &Context, line: &LineFit) -> Layout {
                 hinge_grasp_m: grasp.0,
                 near_edge_m: near.0,
                 aspect: Some((t_max - t_min) / across),
+                outside_fraction: Some(outside),
             }
         }
         _ => {
@@ -882,6 +909,7 @@ fn layout(ctx: &Context, line: &LineFit) -> Layout {
                 hinge_grasp_m: ctx.segment.centroid_m + side * s_c.abs(),
                 near_edge_m: line.point_m + line.direction * t_c,
                 aspect: None,
+                outside_fraction: None,
             }
         }
     }
@@ -892,6 +920,10 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
     let mut out = Vec::new();
     let mut front_chains = Vec::new();
     let mut front_best: Option<(f64, &LineCandidate)> = None;
+    // Indices in `out` of far-side hinges with the segment's extent across their edge, and of
+    // hinges across the segment.
+    let mut far_sides: Vec<(usize, f64)> = Vec::new();
+    let mut acrosses: Vec<usize> = Vec::new();
     for cand in lines {
         let line = &cand.fit;
         let quality = ctx.line_quality(line);
@@ -913,20 +945,20 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
             None => line.length_m >= 0.8 * ctx.segment.diameter_m,
         };
         let mut supports_front = false;
+        let hinge = |axis_point: Vector3<f64>, grasp: Vector3<f64>| {
+            let force = line.direction.cross(&(grasp - axis_point)).try_normalize(1e-12).unwrap_or(ctx.normal);
+            // Towards the camera: the flap is opened towards the viewer.
+            if force.dot(&grasp) > 0.0 { -force } else { force }
+        };
+        let axis_point = 0.5 * (line.start_m + line.end_m);
+        let far_side = lay.hinge_grasp_m;
         if lay.on_boundary && lay.aspect.is_none_or(|a| a < p.lever_min_aspect) {
             supports_front = true;
             // The edge seen and the segment's far side are the two places for the hinge.
-            let axis_point = 0.5 * (line.start_m + line.end_m);
-            let far_side = lay.hinge_grasp_m;
             let (near_factor, far_factor) = match axis_point.norm() - far_side.norm() {
                 d if d < -p.boundary_margin_m => (p.near_hinge_factor, 1.0),
                 d if d > p.boundary_margin_m => (1.0, p.near_hinge_factor),
                 _ => (1.0, 1.0),
-            };
-            let hinge = |axis_point: Vector3<f64>, grasp: Vector3<f64>| {
-                let force = line.direction.cross(&(grasp - axis_point)).try_normalize(1e-12).unwrap_or(ctx.normal);
-                // Towards the camera: the flap is opened towards the viewer.
-                if force.dot(&grasp) > 0.0 { -force } else { force }
             };
             out.push(JointHypothesis {
                 kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
@@ -944,6 +976,7 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
                     line.length_m, lay.far_offset_m
                 ),
             });
+            far_sides.push((out.len(), lay.across_extent_m));
             out.push(JointHypothesis {
                 kind: JointKind::Revolute { axis_point_m: far_side, axis_direction: line.direction },
                 grasp_point_m: lay.near_edge_m,
@@ -962,6 +995,31 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
                 description: format!(
                     "revolute (flap hinge): the segment's far side from a straight edge {:.3} m long (the free edge), grasp {:.3} m from the hinge",
                     line.length_m, lay.far_offset_m
+                ),
+            });
+        }
+        let across = !lay.on_boundary
+            && !is_lever
+            && lay.outside_fraction.is_some_and(|f| f <= p.max_across_outside_fraction)
+            && line.length_m >= p.min_across_span_fraction * lay.along_extent_m;
+        if across {
+            acrosses.push(out.len());
+            out.push(JointHypothesis {
+                kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
+                grasp_point_m: far_side,
+                force_direction: hinge(axis_point, far_side),
+                standard_error: StandardError {
+                    direction_rad: line.direction_std_rad,
+                    position_m: line.rms_m / (line.n_points as f64).sqrt(),
+                    radius_m: None,
+                },
+                score: quality * p.hinge_prior * p.across_prior,
+                evidence: evidence(EvidenceKind::HingeAcross, angle_between_lines(&line.direction, &ctx.normal)),
+                description: format!(
+                    "revolute (flap hinge): straight edge {:.3} m long across the segment, {:.0}% of it beyond (a coplanar neighbour), grasp {:.3} m from the hinge",
+                    line.length_m,
+                    lay.outside_fraction.unwrap_or(0.0) * 100.0,
+                    lay.far_offset_m
                 ),
             });
         }
@@ -1031,5 +1089,55 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
             description: "prismatic (drawer): pull along the segment normal, grasped at the centroid".into(),
         });
     }
+    snap_far_sides_to_edges_across(ctx, &mut out, &far_sides, &acrosses);
     out
+}
+
+/// A far-side hinge lies where the segment ends. When the segment took in a coplanar
+/// neighbour beyond the hinge (a lid opened flush with the wall behind it), that is the
+/// neighbour's far end, and a straight edge across the segment, parallel and near it, is the
+/// hinge itself: the far-side hypothesis moves onto that edge, which then goes as a hypothesis
+/// of its own (it would repeat the moved one).
+fn snap_far_sides_to_edges_across(
+    ctx: &Context,
+    out: &mut Vec<JointHypothesis>,
+    far_sides: &[(usize, f64)],
+    acrosses: &[usize],
+) {
+    let p = ctx.params;
+    let revolute = |h: &JointHypothesis| match h.kind {
+        JointKind::Revolute { axis_point_m, axis_direction } => Some((axis_point_m, axis_direction)),
+        JointKind::Prismatic { .. } => None,
+    };
+    let mut used = Vec::new();
+    for &(i, across_extent_m) in far_sides {
+        let Some((far_point, far_dir)) = revolute(&out[i]) else { continue };
+        let nearest = acrosses
+            .iter()
+            .filter_map(|&j| {
+                let (point, dir) = revolute(&out[j])?;
+                if angle_between_lines(&dir, &far_dir) > p.merge_angle_rad {
+                    return None;
+                }
+                let r = point - far_point;
+                let d = (r - far_dir * r.dot(&far_dir)).norm();
+                (d <= p.max_across_outside_fraction * across_extent_m).then_some((j, d))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((j, d)) = nearest else { continue };
+        let (point, dir) = revolute(&out[j]).expect("an across hinge is revolute");
+        let position_m = out[j].standard_error.position_m;
+        let h = &mut out[i];
+        h.kind = JointKind::Revolute { axis_point_m: point, axis_direction: dir };
+        h.standard_error.position_m = position_m;
+        h.description.push_str(&format!(
+            "; at the straight edge across the segment {d:.3} m inside its far side (a coplanar neighbour beyond)"
+        ));
+        used.push(j);
+    }
+    used.sort_unstable();
+    used.dedup();
+    for j in used.into_iter().rev() {
+        out.remove(j);
+    }
 }

@@ -876,6 +876,7 @@ impl SessionApi {
             None => None,
         };
         if let Some(e) = estimate {
+            let e = if moved.is_ok() { held_through_the_motion(e) } else { e };
             let _ = self.session.update(&Update::Estimate(e));
         }
         if let Err(why) = moved {
@@ -967,6 +968,16 @@ impl SessionApi {
                     () = stop_rx.notified() => break,
                 }
             }
+            if let Some(e) = &last {
+                tracing::debug!(
+                    class = e.class,
+                    confidence = e.confidence,
+                    samples = e.samples,
+                    travel = e.travel,
+                    reason = %e.reason,
+                    "joint from motion at the end of the motion"
+                );
+            }
             last.map(|e| estimate_summary(&e))
         });
         Some(Tracking { stop, handle })
@@ -989,6 +1000,26 @@ struct Tracking {
     handle: tokio::task::JoinHandle<Option<EstimateSummary>>,
 }
 
+/// The gripper held the part through the whole motion: a part that did not move is then no
+/// finding about its joint. Either the grasp slipped, or the tracker cannot see the motion (a
+/// wheel's rim turning about its own axis looks the same at every angle), so "rigid" becomes
+/// "unknown", saying why.
+fn held_through_the_motion(e: EstimateSummary) -> EstimateSummary {
+    if e.class != "rigid" {
+        return e;
+    }
+    EstimateSummary {
+        class: "unknown".into(),
+        axis_direction: None,
+        confidence: 0.0,
+        axis_difference_rad: None,
+        reason:
+            "the tracked part did not move while the gripper moved it: the grasp slipped, or the part looks the same \
+                 all along its motion (a rim turning about its own axis)"
+                .into(),
+    }
+}
+
 fn estimate_summary(e: &pb::JointEstimate) -> EstimateSummary {
     let class = match pb::JointClass::try_from(e.class) {
         Ok(pb::JointClass::Rigid) => "rigid",
@@ -1002,6 +1033,7 @@ fn estimate_summary(e: &pb::JointEstimate) -> EstimateSummary {
         axis_direction: e.axis_direction.as_ref().filter(|_| known).map(|v| [v.x, v.y, v.z]),
         confidence: e.confidence,
         axis_difference_rad: known.then_some(e.supervisor_axis_error_rad),
+        reason: String::new(),
     }
 }
 
@@ -1029,6 +1061,29 @@ pub(crate) fn wire_point(p: &NPoint3<f64>) -> [f32; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_part_held_through_the_motion_that_did_not_move_is_no_rigid_joint() {
+        let rigid = EstimateSummary {
+            class: "rigid".into(),
+            axis_direction: None,
+            confidence: 0.97,
+            axis_difference_rad: None,
+            reason: String::new(),
+        };
+        let e = held_through_the_motion(rigid);
+        assert_eq!((e.class.as_str(), e.confidence), ("unknown", 0.0));
+        assert!(e.reason.contains("did not move while the gripper moved it"), "{}", e.reason);
+        // What the motion showed otherwise stands.
+        let revolute = EstimateSummary {
+            class: "revolute".into(),
+            axis_direction: Some([0.0, 0.0, 1.0]),
+            confidence: 0.99,
+            axis_difference_rad: Some(0.01),
+            reason: String::new(),
+        };
+        assert_eq!(held_through_the_motion(revolute.clone()), revolute);
+    }
 
     /// The camera side (-x) of a wheel's rim: a torus of major radius `major_m` and tube
     /// `tube_m` about the axis x, on a regular grid of angles.

@@ -254,6 +254,10 @@ pub struct EstimateSummary {
     pub confidence: f64,
     /// Angle between the estimated and the supervisor's axis directions, radians.
     pub axis_difference_rad: Option<f64>,
+    /// Why the class is what it is, where that needs saying (empty otherwise). Journals
+    /// written before it read as empty.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub reason: String,
 }
 
 /// One line of the event log.
@@ -1099,7 +1103,11 @@ impl WorldModel {
             }
             Update::Estimate(e) => {
                 self.state.estimate = Some(e.clone());
-                format!("joint from motion: {} ({:.2})", e.class, e.confidence)
+                if e.reason.is_empty() {
+                    format!("joint from motion: {} ({:.2})", e.class, e.confidence)
+                } else {
+                    format!("joint from motion: {} ({:.2}): {}", e.class, e.confidence, e.reason)
+                }
             }
             Update::Finished { success, reason } => {
                 if !matches!(phase, Phase::Executing | Phase::Paused) {

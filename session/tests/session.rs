@@ -423,6 +423,34 @@ fn a_journal_names_its_format_and_one_of_another_format_is_refused() {
 }
 
 #[test]
+fn a_joint_estimate_says_why_where_it_needs_saying_and_older_journals_still_read() {
+    let s = Session::in_memory();
+    let plain = EstimateSummary {
+        class: "revolute".into(),
+        axis_direction: Some([0.0, 0.0, 1.0]),
+        confidence: 0.98,
+        axis_difference_rad: Some(0.01),
+        reason: String::new(),
+    };
+    s.update(&Update::Estimate(plain.clone())).unwrap();
+    assert_eq!(s.snapshot().events.back().map(|e| e.text.as_str()), Some("joint from motion: revolute (0.98)"));
+    let why = EstimateSummary { class: "unknown".into(), reason: "the part did not move".into(), ..plain.clone() };
+    s.update(&Update::Estimate(why)).unwrap();
+    assert_eq!(
+        s.snapshot().events.back().map(|e| e.text.as_str()),
+        Some("joint from motion: unknown (0.98): the part did not move")
+    );
+    // An estimate without a reason is written as before, and one written before reasons
+    // existed reads as having none.
+    let json = serde_json::to_string(&plain).unwrap();
+    assert!(!json.contains("reason"), "{json}");
+    let old: EstimateSummary =
+        serde_json::from_str(r#"{"class":"rigid","axis_direction":null,"confidence":0.5,"axis_difference_rad":null}"#)
+            .unwrap();
+    assert_eq!(old.reason, "");
+}
+
+#[test]
 fn stowing_the_arm_waits_for_no_plan_holds_planning_back_and_cancel_stops_it() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("journal.jsonl");

@@ -178,9 +178,11 @@ fn without_isolated_points(pts: Vec<Point3<f64>>) -> Vec<Point3<f64>> {
         .par_iter()
         .map(|q| tree.nearest_n::<SquaredEuclidean>(q, k).iter().map(|m| m.distance).fold(0.0, f64::max))
         .collect();
-    let mut sorted = spacing_sq.clone();
-    sorted.sort_by(f64::total_cmp);
-    let limit_sq = (sorted[sorted.len() / 2] * ISOLATED_SPACING_FACTOR.powi(2)).max(ISOLATED_MIN_M.powi(2));
+    // The median by selection: the same element a full sort puts there, in linear time.
+    let mut scratch = spacing_sq.clone();
+    let mid = scratch.len() / 2;
+    let (_, median_sq, _) = scratch.select_nth_unstable_by(mid, f64::total_cmp);
+    let limit_sq = (*median_sq * ISOLATED_SPACING_FACTOR.powi(2)).max(ISOLATED_MIN_M.powi(2));
     let n = pts.len();
     let kept: Vec<Point3<f64>> =
         pts.into_iter().zip(spacing_sq).filter(|(_, d)| *d <= limit_sq).map(|(p, _)| p).collect();

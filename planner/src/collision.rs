@@ -74,8 +74,10 @@ pub struct DistanceField {
     origin: Point3<f64>,
     leaf_m: f64,
     dims: [usize; 3],
-    /// Distance from each voxel centre to the nearest occupied voxel centre, metres.
-    dist_m: Vec<f32>,
+    /// Distance from each voxel centre to the nearest occupied voxel centre, metres. Shared:
+    /// a world is cloned for every check that edits it (a jog holding the part) and kept with
+    /// every plan made in it, and the grid (megabytes) never changes once built.
+    dist_m: std::sync::Arc<[f32]>,
     occupied: usize,
 }
 

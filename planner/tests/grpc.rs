@@ -493,3 +493,92 @@ async fn a_jog_holding_a_mechanism_answers_once_the_mechanism_has_its_last_value
     }
     beat.abort();
 }
+
+/// A 10 cm square of points at height `z_m` over the tool at (0.65, -0.2).
+fn patch_at(z_m: f32) -> Vec<[f32; 3]> {
+    let mut pts = Vec::new();
+    for i in 0..11 {
+        for j in 0..11 {
+            pts.push([0.60 + 0.01 * i as f32, -0.25 + 0.01 * j as f32, z_m]);
+        }
+    }
+    pts
+}
+
+/// The jogs of the teleoperation baseline follow a path the robot planned and previewed; a
+/// later Plan call (another grasp candidate, another frame) must not leave them checked
+/// against its scene. Previewing the path's plan by id brings its own scene back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn previewing_a_plan_by_id_checks_the_motion_and_later_jogs_in_that_plans_scene() {
+    let mut c = start(None).await;
+    let beat = heartbeats(&c).await;
+    let target = nalgebra::Isometry3::translation(0.65, -0.2, 0.85);
+    let pose_goal = || {
+        Some(pb::plan_request::Goal::Pose(pb::PoseGoal {
+            base_from_tool: Some(surrogate_proto::convert::encode_transform(&target)),
+        }))
+    };
+    let scene = |pts: &[[f32; 3]]| {
+        Some(pb::CollisionScene { cloud: Some(encode_unorganized(pts, "base_link", None)), ..Default::default() })
+    };
+    // Plan A in a scene with nothing near the arm; go there.
+    let far_away = [[1.6f32, 1.2, 0.1]; 20];
+    let a = c
+        .plan(pb::PlanRequest {
+            goal: pose_goal(),
+            scene: scene(&far_away),
+            velocity_scale: 1.0,
+            seed: 3,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let done = run_to_end(&mut c, a.plan_id).await;
+    assert_eq!(done.last().unwrap().state, pb::ExecutionState::Succeeded as i32);
+    // Plan B, from there, in a scene with points 12 cm above and below the hand.
+    let mut boxed_in = patch_at(0.97);
+    boxed_in.extend(patch_at(0.73));
+    let b = c
+        .plan(pb::PlanRequest {
+            goal: pose_goal(),
+            scene: scene(&boxed_in),
+            velocity_scale: 1.0,
+            seed: 4,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(b.plan_id > a.plan_id);
+    let lift = |delta: f64| pb::JogRequest { joint_index: 1, delta, velocity_scale: 1.0, mechanism: None };
+    // In B's scene the shoulder cannot lift or lower the hand by 0.2 rad.
+    for delta in [-0.2, 0.2] {
+        let e = c.jog(lift(delta)).await.expect_err("into the points");
+        assert!(e.message().contains("would collide"), "{}", e.message());
+    }
+    // Previewing A (grasp positions given too, as the session service sends them): its scene.
+    let q_at_a = a.trajectory.as_ref().unwrap().points.last().unwrap().positions.clone();
+    let preview = c
+        .preview(pb::PreviewRequest {
+            plan_id: a.plan_id,
+            grasp_positions: q_at_a,
+            grasp_point: Some(pb::Vector3 { x: 0.65, y: -0.2, z: 0.85 }),
+            force_direction: Some(pb::Vector3 { x: -1.0, y: 0.0, z: 0.0 }),
+            motion: Some(pb::preview_request::Motion::Prismatic(pb::PrismaticMotion {
+                axis_direction: Some(pb::Vector3 { x: 1.0, y: 0.0, z: 0.0 }),
+                distance_m: 0.04,
+            })),
+            velocity_scale: 1.0,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(preview.reachable_fraction, 1.0, "{}", preview.stop_reason);
+    let r = c.jog(lift(-0.2)).await.unwrap().into_inner();
+    assert_eq!(r.state(), pb::ExecutionState::Succeeded, "{}", r.message);
+    let r = c.jog(lift(0.2)).await.unwrap().into_inner();
+    assert_eq!(r.state(), pb::ExecutionState::Succeeded, "{}", r.message);
+    beat.abort();
+}

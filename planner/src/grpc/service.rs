@@ -25,6 +25,9 @@ use crate::trajectory::{Limits, Trajectory};
 
 /// Most plans kept for Execute (oldest dropped first).
 const MAX_PLANS: usize = 64;
+/// The newest plans that keep the collision world they were made in (about 10 MB each,
+/// shared by the plans of one scene); older ones are previewed in the current world.
+const MAX_PLAN_WORLDS: usize = 8;
 /// How long a jog that holds a mechanism waits for the mechanism to take its last value.
 const MECHANISM_DELIVERY_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -32,6 +35,11 @@ const MECHANISM_DELIVERY_TIMEOUT: Duration = Duration::from_secs(2);
 struct StoredPlan {
     trajectory: Trajectory,
     hold: Option<MechanismHold>,
+    /// The scene the plan was checked in. A Preview of the plan makes it current again, so
+    /// the motion from its grasp and the jogs after it are checked against the scene its path
+    /// is clear in, not against whatever a later Plan call brought (each frame's noise differs,
+    /// and a path clear in its own frame can graze a point of another).
+    world: Option<crate::collision::CollisionWorld>,
 }
 
 #[derive(Debug)]
@@ -126,6 +134,15 @@ impl PlannerApi {
             plans.remove(&oldest);
         }
         plans.insert(id, plan);
+        let mut ids: Vec<u64> = plans.iter().filter(|(_, p)| p.world.is_some()).map(|(&k, _)| k).collect();
+        if ids.len() > MAX_PLAN_WORLDS {
+            ids.sort_unstable();
+            for k in &ids[..ids.len() - MAX_PLAN_WORLDS] {
+                if let Some(p) = plans.get_mut(k) {
+                    p.world = None;
+                }
+            }
+        }
         Ok(id)
     }
 
@@ -193,11 +210,13 @@ impl PlannerApi {
             ..IkOptions::default()
         };
         let this = self.clone();
-        let (motion_traj, motion_stats, grasp_index) = blocking(move || {
+        let (motion_traj, motion_stats, grasp_index, world) = blocking(move || {
             let mut planner = lock(&this.shared.planner)?;
             if let Some(w) = world {
                 planner.set_world(w);
             }
+            let world = planner.checker.world.clone();
+            let with_world = |(t, s, i)| (t, s, i, world);
             planner.chain.check_config("start_positions", &start)?;
             match goal {
                 pb::plan_request::Goal::Joints(j) => {
@@ -211,12 +230,12 @@ impl PlannerApi {
                             other => other,
                         },
                     )?;
-                    Ok((m.trajectory, m.stats, 0))
+                    Ok(with_world((m.trajectory, m.stats, 0)))
                 }
                 pb::plan_request::Goal::Pose(_) => {
                     let target = pose_goal.unwrap_or_else(Isometry3::identity);
                     let m = planner.plan_to_pose(&start, &target, &ik, &rrt, scale)?;
-                    Ok((m.trajectory, m.stats, 0))
+                    Ok(with_world((m.trajectory, m.stats, 0)))
                 }
                 pb::plan_request::Goal::Grasp(g) => {
                     let order: Vec<usize> = if g.auto { (0..grasps.len()).collect() } else { vec![g.index as usize] };
@@ -227,7 +246,7 @@ impl PlannerApi {
                     for i in order {
                         let ik = IkOptions { rng_seed: pregrasp_seed(i), ..ik.clone() };
                         match plan_grasp(&mut planner, &start, &grasps[i], &ik, &rrt, scale) {
-                            Ok((t, s)) => return Ok((t, s, i as u32)),
+                            Ok((t, s)) => return Ok(with_world((t, s, i as u32))),
                             Err(e) => last_err = e,
                         }
                     }
@@ -238,19 +257,24 @@ impl PlannerApi {
         .await?;
         let names = self.joint_names()?;
         let trajectory = convert::trajectory(&motion_traj, &names);
-        let plan_id = self.store(StoredPlan { trajectory: motion_traj, hold: None })?;
+        let plan_id = self.store(StoredPlan { trajectory: motion_traj, hold: None, world: Some(world) })?;
         Ok(pb::PlanResponse { plan_id, trajectory: Some(trajectory), stats: Some(stats(&motion_stats)), grasp_index })
     }
 
     async fn preview(&self, req: pb::PreviewRequest) -> Result<pb::PreviewResponse> {
-        let q_grasp = if req.grasp_positions.is_empty() {
+        let (q_grasp, plan_world) = {
             let plans = lock(&self.shared.plans)?;
-            let p = plans.get(&req.plan_id).ok_or_else(|| {
-                PlannerError::invalid("plan_id", format!("no plan {} (and no grasp_positions)", req.plan_id))
-            })?;
-            p.trajectory.end_positions().to_vec()
-        } else {
-            req.grasp_positions.clone()
+            // Plan ids start at 1: 0 is "no plan".
+            let stored = plans.get(&req.plan_id);
+            let q_grasp = if req.grasp_positions.is_empty() {
+                let p = stored.ok_or_else(|| {
+                    PlannerError::invalid("plan_id", format!("no plan {} (and no grasp_positions)", req.plan_id))
+                })?;
+                p.trajectory.end_positions().to_vec()
+            } else {
+                req.grasp_positions.clone()
+            };
+            (q_grasp, stored.and_then(|p| p.world.clone()))
         };
         let grasp_point = Point3::from(convert::vector(req.grasp_point.as_ref(), "grasp_point")?);
         let force = convert::vector(req.force_direction.as_ref(), "force_direction")?;
@@ -268,14 +292,19 @@ impl PlannerApi {
         let scale = velocity_scale(req.velocity_scale, 0.3, "velocity_scale")?;
         let hold = req.mechanism.as_ref().map(|m| mechanism_hold(m, Some(&motion))).transpose()?;
         let this = self.clone();
-        let (path, traj) = blocking(move || {
+        let (path, traj, world) = blocking(move || {
             let mut planner = lock(&this.shared.planner)?;
-            planner.affordance(&q_grasp, &grasp_point, &force, &motion, &AffordanceOptions::default(), scale)
+            if let Some(w) = plan_world {
+                planner.set_world(w);
+            }
+            let (path, traj) =
+                planner.affordance(&q_grasp, &grasp_point, &force, &motion, &AffordanceOptions::default(), scale)?;
+            Ok((path, traj, planner.checker.world.clone()))
         })
         .await?;
         let names = self.joint_names()?;
         let trajectory = convert::trajectory(&traj, &names);
-        let plan_id = self.store(StoredPlan { trajectory: traj, hold })?;
+        let plan_id = self.store(StoredPlan { trajectory: traj, hold, world: Some(world) })?;
         Ok(pb::PreviewResponse {
             plan_id,
             trajectory: Some(trajectory),
@@ -286,8 +315,8 @@ impl PlannerApi {
         })
     }
 
-    /// One joint from where the arm is, straight, checked against the last scene; waits
-    /// for the move to end.
+    /// One joint from where the arm is, straight, checked against the current scene (the
+    /// last Plan's, or the last previewed plan's own); waits for the move to end.
     async fn jog(&self, req: pb::JogRequest) -> Result<pb::JogResponse> {
         let n = self.shared.chain.joints.len();
         let j = req.joint_index as usize;

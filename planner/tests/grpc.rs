@@ -518,38 +518,24 @@ async fn previewing_a_plan_by_id_checks_the_motion_and_later_jogs_in_that_plans_
             base_from_tool: Some(surrogate_proto::convert::encode_transform(&target)),
         }))
     };
-    let scene = |pts: &[[f32; 3]]| {
-        Some(pb::CollisionScene { cloud: Some(encode_unorganized(pts, "base_link", None)), ..Default::default() })
+    let plan_in = |pts: &[[f32; 3]], seed: u64| pb::PlanRequest {
+        goal: pose_goal(),
+        scene: Some(pb::CollisionScene {
+            cloud: Some(encode_unorganized(pts, "base_link", None)),
+            ..Default::default()
+        }),
+        velocity_scale: 1.0,
+        seed,
+        ..Default::default()
     };
     // Plan A in a scene with nothing near the arm; go there.
-    let far_away = [[1.6f32, 1.2, 0.1]; 20];
-    let a = c
-        .plan(pb::PlanRequest {
-            goal: pose_goal(),
-            scene: scene(&far_away),
-            velocity_scale: 1.0,
-            seed: 3,
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let a = c.plan(plan_in(&[[1.6f32, 1.2, 0.1]; 20], 3)).await.unwrap().into_inner();
     let done = run_to_end(&mut c, a.plan_id).await;
     assert_eq!(done.last().unwrap().state, pb::ExecutionState::Succeeded as i32);
     // Plan B, from there, in a scene with points 12 cm above and below the hand.
     let mut boxed_in = patch_at(0.97);
     boxed_in.extend(patch_at(0.73));
-    let b = c
-        .plan(pb::PlanRequest {
-            goal: pose_goal(),
-            scene: scene(&boxed_in),
-            velocity_scale: 1.0,
-            seed: 4,
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let b = c.plan(plan_in(&boxed_in, 4)).await.unwrap().into_inner();
     assert!(b.plan_id > a.plan_id);
     let lift = |delta: f64| pb::JogRequest { joint_index: 1, delta, velocity_scale: 1.0, mechanism: None };
     // In B's scene the shoulder cannot lift or lower the hand by 0.2 rad.

@@ -952,6 +952,20 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
         };
         let axis_point = 0.5 * (line.start_m + line.end_m);
         let far_side = lay.hinge_grasp_m;
+        // A hinge on the edge seen, grasped at the segment's far side from it.
+        let on_the_edge = |kind, score, description| JointHypothesis {
+            kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
+            grasp_point_m: far_side,
+            force_direction: hinge(axis_point, far_side),
+            standard_error: StandardError {
+                direction_rad: line.direction_std_rad,
+                position_m: line.rms_m / (line.n_points as f64).sqrt(),
+                radius_m: None,
+            },
+            score,
+            evidence: evidence(kind, angle_between_lines(&line.direction, &ctx.normal)),
+            description,
+        };
         if lay.on_boundary && lay.aspect.is_none_or(|a| a < p.lever_min_aspect) {
             supports_front = true;
             // The edge seen and the segment's far side are the two places for the hinge.
@@ -960,22 +974,14 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
                 d if d > p.boundary_margin_m => (1.0, p.near_hinge_factor),
                 _ => (1.0, 1.0),
             };
-            out.push(JointHypothesis {
-                kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
-                grasp_point_m: far_side,
-                force_direction: hinge(axis_point, far_side),
-                standard_error: StandardError {
-                    direction_rad: line.direction_std_rad,
-                    position_m: line.rms_m / (line.n_points as f64).sqrt(),
-                    radius_m: None,
-                },
-                score: quality * p.hinge_prior * near_factor,
-                evidence: evidence(EvidenceKind::HingeLine, angle_between_lines(&line.direction, &ctx.normal)),
-                description: format!(
+            out.push(on_the_edge(
+                EvidenceKind::HingeLine,
+                quality * p.hinge_prior * near_factor,
+                format!(
                     "revolute (flap hinge): straight boundary edge {:.3} m long, grasp {:.3} m from the hinge",
                     line.length_m, lay.far_offset_m
                 ),
-            });
+            ));
             far_sides.push((out.len(), lay.across_extent_m));
             out.push(JointHypothesis {
                 kind: JointKind::Revolute { axis_point_m: far_side, axis_direction: line.direction },
@@ -1004,24 +1010,16 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
             && line.length_m >= p.min_across_span_fraction * lay.along_extent_m;
         if across {
             acrosses.push(out.len());
-            out.push(JointHypothesis {
-                kind: JointKind::Revolute { axis_point_m: axis_point, axis_direction: line.direction },
-                grasp_point_m: far_side,
-                force_direction: hinge(axis_point, far_side),
-                standard_error: StandardError {
-                    direction_rad: line.direction_std_rad,
-                    position_m: line.rms_m / (line.n_points as f64).sqrt(),
-                    radius_m: None,
-                },
-                score: quality * p.hinge_prior * p.across_prior,
-                evidence: evidence(EvidenceKind::HingeAcross, angle_between_lines(&line.direction, &ctx.normal)),
-                description: format!(
+            out.push(on_the_edge(
+                EvidenceKind::HingeAcross,
+                quality * p.hinge_prior * p.across_prior,
+                format!(
                     "revolute (flap hinge): straight edge {:.3} m long across the segment, {:.0}% of it beyond (a coplanar neighbour), grasp {:.3} m from the hinge",
                     line.length_m,
                     lay.outside_fraction.unwrap_or(0.0) * 100.0,
                     lay.far_offset_m
                 ),
-            });
+            ));
         }
         if is_lever {
             supports_front = true;

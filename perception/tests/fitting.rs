@@ -266,13 +266,7 @@ fn line_fit_recovers_a_noisy_edge_and_tests_straightness() {
     assert!((fit.length_m - (b - a).norm()).abs() < 0.01);
     assert!(fit.is_straight(0.003));
     // A 60 degree arc of R = 0.15 m is not straight.
-    let arc = ArcSpec {
-        center_m: Vector3::new(0.0, 0.0, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.15,
-        start_rad: 0.0,
-        span_rad: PI / 3.0,
-    };
+    let arc = face_on_rim(PI / 3.0);
     let curved = fit_line_3d(&synthetic::arc_points(&arc, 100, 0.001, &mut rng)).expect("line");
     assert!(!curved.is_straight(0.003), "rms {}", curved.rms_m);
 }
@@ -551,6 +545,11 @@ fn chain_of(points_m: Vec<Vector3<f64>>) -> EdgeChain {
     }
 }
 
+/// A rim of 0.15 m radius 1 m ahead, facing the camera, from angle 0 over `span_rad`.
+fn face_on_rim(span_rad: f64) -> ArcSpec {
+    ArcSpec { center_m: Vector3::new(0.0, 0.0, 1.0), axis: -Vector3::z(), radius_m: 0.15, start_rad: 0.0, span_rad }
+}
+
 fn wheel_segment(spec: &ArcSpec) -> SegmentInfo {
     SegmentInfo {
         plane_normal: spec.axis,
@@ -649,13 +648,7 @@ fn axis_closest_to_the_segment_normal_ranks_first() {
 #[test]
 fn rim_broken_into_pieces_is_refitted_as_one_circle() {
     let mut rng = synthetic::rng(63);
-    let spec = ArcSpec {
-        center_m: Vector3::new(0.0, 0.0, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.15,
-        start_rad: 0.0,
-        span_rad: 1.2,
-    };
+    let spec = face_on_rim(1.2);
     let pieces: Vec<EdgeChain> = (0..3)
         .map(|k| {
             let piece = ArcSpec { start_rad: k as f64 * 2.0, ..spec };
@@ -673,13 +666,7 @@ fn rim_broken_into_pieces_is_refitted_as_one_circle() {
 
 #[test]
 fn no_model_is_explicit() {
-    let spec = ArcSpec {
-        center_m: Vector3::new(0.0, 0.0, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.15,
-        start_rad: 0.0,
-        span_rad: TAU,
-    };
+    let spec = face_on_rim(TAU);
     let segment = wheel_segment(&spec);
     let params = ModelFitParams::default();
     let result = fit_joint_models(&[], &segment, &params).expect("fit");
@@ -715,13 +702,7 @@ fn no_model_is_explicit() {
 /// or not at all).
 #[test]
 fn a_segment_seen_edge_on_gets_no_model() {
-    let spec = ArcSpec {
-        center_m: Vector3::new(0.0, 0.0, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.15,
-        start_rad: 0.0,
-        span_rad: TAU,
-    };
+    let spec = face_on_rim(TAU);
     let mut rng = synthetic::rng(71);
     let chains = [chain_of(synthetic::arc_points(&spec, 200, 0.0005, &mut rng))];
     let face_on = wheel_segment(&spec);

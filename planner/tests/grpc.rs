@@ -269,6 +269,23 @@ async fn plan_execute_stream_and_grasps() {
     beat.abort();
 }
 
+/// A 4 cm pull along -x from the tool at (0.65, -0.2, 0.85), grasped at the end of `plan_id`
+/// (or at `grasp_positions` when given), like a drawer.
+fn pull_from_the_tool(plan_id: u64, grasp_positions: Vec<f64>) -> pb::PreviewRequest {
+    pb::PreviewRequest {
+        plan_id,
+        grasp_positions,
+        grasp_point: Some(pb::Vector3 { x: 0.65, y: -0.2, z: 0.85 }),
+        force_direction: Some(pb::Vector3 { x: -1.0, y: 0.0, z: 0.0 }),
+        motion: Some(pb::preview_request::Motion::Prismatic(pb::PrismaticMotion {
+            axis_direction: Some(pb::Vector3 { x: 1.0, y: 0.0, z: 0.0 }),
+            distance_m: 0.04,
+        })),
+        velocity_scale: 1.0,
+        ..Default::default()
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn preview_executes_and_moves_the_simulated_mechanism() {
     let (sim_url, fake) = start_fake_simulator().await;
@@ -294,14 +311,6 @@ async fn preview_executes_and_moves_the_simulated_mechanism() {
     assert_eq!(done.last().unwrap().state, pb::ExecutionState::Succeeded as i32);
     let preview = c
         .preview(pb::PreviewRequest {
-            plan_id: plan.plan_id,
-            grasp_point: Some(pb::Vector3 { x: 0.65, y: -0.2, z: 0.85 }),
-            force_direction: Some(pb::Vector3 { x: -1.0, y: 0.0, z: 0.0 }),
-            motion: Some(pb::preview_request::Motion::Prismatic(pb::PrismaticMotion {
-                axis_direction: Some(pb::Vector3 { x: 1.0, y: 0.0, z: 0.0 }),
-                distance_m: 0.04,
-            })),
-            velocity_scale: 1.0,
             mechanism: Some(pb::HeldMechanism {
                 name: "drawer".into(),
                 initial_value: 0.1,
@@ -309,7 +318,7 @@ async fn preview_executes_and_moves_the_simulated_mechanism() {
                 upper: 0.16,
                 ..Default::default()
             }),
-            ..Default::default()
+            ..pull_from_the_tool(plan.plan_id, vec![])
         })
         .await
         .unwrap()
@@ -545,22 +554,7 @@ async fn previewing_a_plan_by_id_checks_the_motion_and_later_jogs_in_that_plans_
     }
     // Previewing A (grasp positions given too, as the session service sends them): its scene.
     let q_at_a = a.trajectory.as_ref().unwrap().points.last().unwrap().positions.clone();
-    let preview = c
-        .preview(pb::PreviewRequest {
-            plan_id: a.plan_id,
-            grasp_positions: q_at_a,
-            grasp_point: Some(pb::Vector3 { x: 0.65, y: -0.2, z: 0.85 }),
-            force_direction: Some(pb::Vector3 { x: -1.0, y: 0.0, z: 0.0 }),
-            motion: Some(pb::preview_request::Motion::Prismatic(pb::PrismaticMotion {
-                axis_direction: Some(pb::Vector3 { x: 1.0, y: 0.0, z: 0.0 }),
-                distance_m: 0.04,
-            })),
-            velocity_scale: 1.0,
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let preview = c.preview(pull_from_the_tool(a.plan_id, q_at_a)).await.unwrap().into_inner();
     assert_eq!(preview.reachable_fraction, 1.0, "{}", preview.stop_reason);
     let r = c.jog(lift(-0.2)).await.unwrap().into_inner();
     assert_eq!(r.state(), pb::ExecutionState::Succeeded, "{}", r.message);

@@ -922,8 +922,8 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
     let mut front_best: Option<(f64, &LineCandidate)> = None;
     // Indices in `out` of far-side hinges with the segment's extent across their edge, and of
     // hinges across the segment.
-    let mut far_sides: Vec<(usize, f64)> = Vec::new();
-    let mut acrosses: Vec<usize> = Vec::new();
+    let mut far_sides: Vec<(HingeAt, f64)> = Vec::new();
+    let mut acrosses: Vec<HingeAt> = Vec::new();
     for cand in lines {
         let line = &cand.fit;
         let quality = ctx.line_quality(line);
@@ -982,7 +982,10 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
                     line.length_m, lay.far_offset_m
                 ),
             ));
-            far_sides.push((out.len(), lay.across_extent_m));
+            far_sides.push((
+                HingeAt { index: out.len(), point_m: far_side, direction: line.direction },
+                lay.across_extent_m,
+            ));
             out.push(JointHypothesis {
                 kind: JointKind::Revolute { axis_point_m: far_side, axis_direction: line.direction },
                 grasp_point_m: lay.near_edge_m,
@@ -1009,7 +1012,7 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
             && lay.outside_fraction.is_some_and(|f| f <= p.max_across_outside_fraction)
             && line.length_m >= p.min_across_span_fraction * lay.along_extent_m;
         if across {
-            acrosses.push(out.len());
+            acrosses.push(HingeAt { index: out.len(), point_m: axis_point, direction: line.direction });
             out.push(on_the_edge(
                 EvidenceKind::HingeAcross,
                 quality * p.hinge_prior * p.across_prior,
@@ -1091,6 +1094,14 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
     out
 }
 
+/// A hinge hypothesis pushed to the list, with its axis, for the pass that moves far sides.
+#[derive(Debug, Clone, Copy)]
+struct HingeAt {
+    index: usize,
+    point_m: Vector3<f64>,
+    direction: Vector3<f64>,
+}
+
 /// A far-side hinge lies where the segment ends. When the segment took in a coplanar
 /// neighbour beyond the hinge (a lid opened flush with the wall behind it), that is the
 /// neighbour's far end, and a straight edge across the segment, parallel and near it, is the
@@ -1099,39 +1110,30 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
 fn snap_far_sides_to_edges_across(
     ctx: &Context,
     out: &mut Vec<JointHypothesis>,
-    far_sides: &[(usize, f64)],
-    acrosses: &[usize],
+    far_sides: &[(HingeAt, f64)],
+    acrosses: &[HingeAt],
 ) {
     let p = ctx.params;
-    let revolute = |h: &JointHypothesis| match h.kind {
-        JointKind::Revolute { axis_point_m, axis_direction } => Some((axis_point_m, axis_direction)),
-        JointKind::Prismatic { .. } => None,
-    };
     let mut used = Vec::new();
-    for &(i, across_extent_m) in far_sides {
-        let Some((far_point, far_dir)) = revolute(&out[i]) else { continue };
+    for (far, across_extent_m) in far_sides {
         let nearest = acrosses
             .iter()
-            .filter_map(|&j| {
-                let (point, dir) = revolute(&out[j])?;
-                if angle_between_lines(&dir, &far_dir) > p.merge_angle_rad {
-                    return None;
-                }
-                let r = point - far_point;
-                let d = (r - far_dir * r.dot(&far_dir)).norm();
-                (d <= p.max_across_outside_fraction * across_extent_m).then_some((j, d))
+            .filter(|a| angle_between_lines(&a.direction, &far.direction) <= p.merge_angle_rad)
+            .map(|a| {
+                let r = a.point_m - far.point_m;
+                (a, (r - far.direction * r.dot(&far.direction)).norm())
             })
+            .filter(|&(_, d)| d <= p.max_across_outside_fraction * across_extent_m)
             .min_by(|a, b| a.1.total_cmp(&b.1));
-        let Some((j, d)) = nearest else { continue };
-        let (point, dir) = revolute(&out[j]).expect("an across hinge is revolute");
-        let position_m = out[j].standard_error.position_m;
-        let h = &mut out[i];
-        h.kind = JointKind::Revolute { axis_point_m: point, axis_direction: dir };
+        let Some((a, d)) = nearest else { continue };
+        let position_m = out[a.index].standard_error.position_m;
+        let h = &mut out[far.index];
+        h.kind = JointKind::Revolute { axis_point_m: a.point_m, axis_direction: a.direction };
         h.standard_error.position_m = position_m;
         h.description.push_str(&format!(
             "; at the straight edge across the segment {d:.3} m inside its far side (a coplanar neighbour beyond)"
         ));
-        used.push(j);
+        used.push(a.index);
     }
     used.sort_unstable();
     used.dedup();

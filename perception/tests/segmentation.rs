@@ -282,6 +282,73 @@ fn one_plane_of_two_colours_comes_back_as_two_parts() {
     assert_eq!(field_of(suggest_segments(cpu(), &cloud, &normals, Some(&rgb[3..]), &sel, &params)), "rgb");
 }
 
+#[test]
+fn a_wheel_keeps_spokes_of_another_colour_and_a_flush_insert_stays_apart() {
+    // A red ring (a wheel's rim) with a grey hub and four grey spokes, all at 1 m, in front
+    // of a wall at 1.3 m: the colour split parts hub and spokes from the rim, and being
+    // enclosed by it and touching it only at the spokes' ends they join it again.
+    let k = Intrinsics { width: 96, height: 96, fx: 200.0, fy: 200.0, cx: 47.5, cy: 47.5 };
+    let (c, r_in, r_out, r_hub, half_spoke) = (47.5f64, 30.0, 40.0, 8.0, 2.0);
+    let at = |u: u32, v: u32| (u as f64 - c, v as f64 - c);
+    let ring = |u, v| {
+        let (x, y): (f64, f64) = at(u, v);
+        (r_in..=r_out).contains(&x.hypot(y))
+    };
+    let hub_or_spoke = |u, v| {
+        let (x, y): (f64, f64) = at(u, v);
+        let r = x.hypot(y);
+        r < r_hub || (r < r_in && (x.abs() <= half_spoke || y.abs() <= half_spoke))
+    };
+    let cloud = synthetic_cloud(&k, |u, v| if ring(u, v) || hub_or_spoke(u, v) { 1.0 } else { 1.3 });
+    let normals = cpu().normals_organized(&cloud, &NormalParams::default()).expect("normals");
+    let mut rng = Pcg64::seed_from_u64(9);
+    let mut paint = |colour: &dyn Fn(u32, u32) -> [f64; 3]| -> Vec<u8> {
+        let mut rgb = Vec::with_capacity(3 * cloud.len());
+        for v in 0..k.height {
+            for u in 0..k.width {
+                for ch in colour(u, v) {
+                    rgb.push((ch + rng.random_range(-3.0..3.0)).round().clamp(0.0, 255.0) as u8);
+                }
+            }
+        }
+        rgb
+    };
+    let wheel_rgb = paint(&|u, v| {
+        if ring(u, v) {
+            [170.0, 30.0, 30.0]
+        } else if hub_or_spoke(u, v) {
+            [150.0, 150.0, 150.0]
+        } else {
+            [90.0, 70.0, 50.0]
+        }
+    });
+    let wheel: Vec<u32> = (0..cloud.len() as u32)
+        .filter(|&i| ring(i % k.width, i / k.width) || hub_or_spoke(i % k.width, i / k.width))
+        .collect();
+    let mut sel = Selection::for_cloud(&cloud);
+    sel.apply(SelectOp::Add, &px_rect(0, 0, 95, 95), &ViewCamera::sensor(k), &cloud).expect("add");
+    let params = SuggestParams { min_cluster_points: 20, ..SuggestParams::default() };
+    let s = suggest_segments(cpu(), &cloud, &normals, Some(&wheel_rgb), &sel, &params).expect("suggest");
+    let best = |s: &[Suggestion], truth: &[u32]| s.iter().map(|x| iou(&x.indices, truth)).fold(0.0, f64::max);
+    assert!(best(&s, &wheel) > 0.97, "the whole wheel is one part: best IoU {:.3}", best(&s, &wheel));
+    // Switched off, the rim comes back without its hub and spokes.
+    let off = SuggestParams { merge_enclosed: false, ..params };
+    let s_off = suggest_segments(cpu(), &cloud, &normals, Some(&wheel_rgb), &sel, &off).expect("suggest");
+    assert!(best(&s_off, &wheel) < 0.8, "without the merge: best IoU {:.3}", best(&s_off, &wheel));
+
+    // A flat panel at 1 m with a green insert flush in its middle (a drawer front in its
+    // cabinet): enclosed too, but bordered by the panel all round, so it stays a part.
+    let flat = synthetic_cloud(&k, |_, _| 1.0);
+    let flat_normals = cpu().normals_organized(&flat, &NormalParams::default()).expect("normals");
+    let insert_at = |u: u32, v: u32| (30..66).contains(&u) && (34..62).contains(&v);
+    let panel_rgb = paint(&|u, v| if insert_at(u, v) { [120.0, 160.0, 90.0] } else { [205.0, 180.0, 135.0] });
+    let insert: Vec<u32> = (0..flat.len() as u32).filter(|&i| insert_at(i % k.width, i / k.width)).collect();
+    let mut sel = Selection::for_cloud(&flat);
+    sel.apply(SelectOp::Add, &px_rect(0, 0, 95, 95), &ViewCamera::sensor(k), &flat).expect("add");
+    let s = suggest_segments(cpu(), &flat, &flat_normals, Some(&panel_rgb), &sel, &params).expect("suggest");
+    assert!(best(&s, &insert) > 0.97, "the insert is a part of its own: best IoU {:.3}", best(&s, &insert));
+}
+
 // ---------------------------------------------------------------- the simulated busy box
 
 fn iou(a: &[u32], b: &[u32]) -> f64 {
@@ -454,6 +521,9 @@ fn busy_box_accuracy(k: &dyn Kernels, required_fraction: f64) {
             }
             if std::env::var("SEG_NO_SPLIT").is_ok() {
                 params.split_by_colour = false;
+            }
+            if std::env::var("SEG_NO_ENCLOSED").is_ok() {
+                params.merge_enclosed = false;
             }
             if std::env::var("SEG_NO_BAND").is_ok() {
                 params.edge_band_px = 0;

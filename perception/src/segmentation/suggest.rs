@@ -59,6 +59,11 @@ pub struct SuggestParams {
     /// ([`super::regions::split_by_colour`]): parts in one plane that the pixel test cannot
     /// part along a long seam.
     pub split_by_colour: bool,
+    /// A piece that a larger neighbour encloses in the image and touches along a small part
+    /// of its outline joins it whatever their colours (a wheel's spokes and hub, painted
+    /// unlike its rim and parted from it by colour); see [`MAX_ENCLOSED_CONTACT`]. Needs
+    /// `absorb_slab_m` > 0.
+    pub merge_enclosed: bool,
 }
 
 impl Default for SuggestParams {
@@ -78,6 +83,7 @@ impl Default for SuggestParams {
             colour_max_angle_rad: 6f64.to_radians(),
             absorb_slab_m: 0.02,
             split_by_colour: true,
+            merge_enclosed: true,
         }
     }
 }
@@ -225,7 +231,9 @@ impl SuggestionCursor {
 ///    cluster into its flat faces of one colour ([`super::regions::split_by_colour`]): an
 ///    open flap standing in the plane of the box wall below it, in a slightly different
 ///    colour or facing a little differently, is one connected cluster until then. Then
-///    neighbouring pieces merge and take in leftovers (curved and thin parts).
+///    neighbouring pieces merge and take in leftovers (curved and thin parts), and a piece
+///    that a larger one encloses in the image and touches only in places joins it whatever
+///    its colour (a wheel's spokes and hub inside its rim: [`SuggestParams::merge_enclosed`]).
 /// 3. Each cluster scores `share * (1 - border_fraction)^2 * exp(-center_offset^2 / 2)`:
 ///    `share` is its fraction of the selected points (the supervisor framed the part, so it
 ///    fills much of the rectangle), `border_fraction` penalises what the rectangle cuts
@@ -340,6 +348,9 @@ pub fn suggest_segments(
     if params.absorb_slab_m > 0.0 {
         clusters = merge_coplanar_neighbours(&grid, points, &colour, clusters, &origin, params);
         absorb_leftovers(&grid, points, &colour, selection, &mut clusters, params);
+        if params.merge_enclosed {
+            clusters = merge_enclosed(&grid, points, clusters, params);
+        }
     }
 
     let mut out: Vec<Suggestion> = clusters
@@ -719,6 +730,116 @@ fn merge_coplanar_neighbours(
         }
     }
     members.into_iter().filter(|m| !m.is_empty()).collect()
+}
+
+/// At most this fraction of an enclosed piece's outline may touch its encloser for
+/// [`merge_enclosed`] to join them. Spokes meet their rim only at their ends and show the
+/// background around the rest; a valve's hub, ringed by spokes of the rim's colour, touches
+/// it along up to 0.73 of its outline (measured on the busy box). An insert flush with its
+/// frame (a drawer front in its cabinet, a panel of another colour) borders it all round and
+/// stays a part of its own.
+pub const MAX_ENCLOSED_CONTACT: f64 = 0.8;
+
+/// The share of a piece's pixels that must lie between its encloser's pixels in their image
+/// row or column: the rim of a wheel may be cut off by what stands in front of it (the spoke
+/// that runs down to a hidden part of the rim has rim beside it, not below it).
+const ENCLOSED_MIN_FRACTION: f64 = 0.9;
+
+/// Joins each cluster into a larger neighbour that encloses it (see [`encloses`]), touches it,
+/// depth-continuously, along at most [`MAX_ENCLOSED_CONTACT`] of its outline, and whose
+/// union with it lies within `absorb_slab_m` of one plane (95% of its points). Colour is not
+/// asked: this is how a wheel's spokes and hub of another colour rejoin the rim that the
+/// colour split parted them from, and a knob on a plate rejoins the plate.
+fn merge_enclosed(
+    grid: &Grid,
+    points: &[Point3],
+    mut clusters: Vec<Vec<u32>>,
+    params: &SuggestParams,
+) -> Vec<Vec<u32>> {
+    let d2 = params.cluster_distance_m * params.cluster_distance_m;
+    let r = params.cluster_gap_px as usize;
+    let slab = params.absorb_slab_m as f64;
+    let mut owner = vec![u32::MAX; grid.len()];
+    for (ci, c) in clusters.iter().enumerate() {
+        for &i in c {
+            owner[i as usize] = ci as u32;
+        }
+    }
+    // Smallest pieces first: each looks for its encloser among the clusters it touches.
+    let mut order: Vec<usize> = (0..clusters.len()).collect();
+    order.sort_by_key(|&c| (clusters[c].len(), c));
+    for b in order {
+        if clusters[b].is_empty() {
+            continue;
+        }
+        // Per touching cluster: outline pixels of b that touch it.
+        let mut touching: std::collections::BTreeMap<u32, usize> = std::collections::BTreeMap::new();
+        let mut outline = 0usize;
+        for &i in clusters[b].iter().filter(|&&i| on_outline(grid, &owner, i)) {
+            outline += 1;
+            let mut seen: Vec<u32> = Vec::new();
+            for j in grid.window(i, r) {
+                let o = owner[j as usize];
+                if o != u32::MAX
+                    && o as usize != b
+                    && !seen.contains(&o)
+                    && dist2(&points[i as usize], &points[j as usize]) <= d2
+                {
+                    seen.push(o);
+                }
+            }
+            for o in seen {
+                *touching.entry(o).or_default() += 1;
+            }
+        }
+        let mut candidates: Vec<(u32, usize)> =
+            touching.into_iter().filter(|&(a, _)| clusters[a as usize].len() > clusters[b].len()).collect();
+        candidates.sort_by_key(|&(a, _)| std::cmp::Reverse(clusters[a as usize].len()));
+        for (a, contact) in candidates {
+            let a = a as usize;
+            let contact_fraction = contact as f64 / outline.max(1) as f64;
+            let enclosed = encloses(grid, &clusters[a], &clusters[b]);
+            if contact_fraction > MAX_ENCLOSED_CONTACT || !enclosed {
+                continue;
+            }
+            let union: Vec<u32> = clusters[a].iter().chain(&clusters[b]).copied().collect();
+            let Some(plane) = refit_plane(points, &union) else { continue };
+            let mut dist: Vec<f64> = union.iter().map(|&i| plane.distance(&points[i as usize]).abs()).collect();
+            let k = (dist.len() * 95 / 100).min(dist.len() - 1);
+            let (_, p95, _) = dist.select_nth_unstable_by(k, f64::total_cmp);
+            if *p95 > slab {
+                continue;
+            }
+            let mut union = union;
+            union.sort_unstable();
+            for &i in &clusters[b] {
+                owner[i as usize] = a as u32;
+            }
+            clusters[a] = union;
+            clusters[b] = Vec::new();
+            break;
+        }
+    }
+    clusters.into_iter().filter(|c| !c.is_empty()).collect()
+}
+
+/// Whether at least [`ENCLOSED_MIN_FRACTION`] of the pixels of `inner` lie between pixels of
+/// `outer` in their image row or in their image column.
+fn encloses(grid: &Grid, outer: &[u32], inner: &[u32]) -> bool {
+    let (mut rows, mut cols) = (vec![(usize::MAX, 0usize); grid.height], vec![(usize::MAX, 0usize); grid.width]);
+    for &i in outer {
+        let (u, v) = grid.uv(i);
+        rows[v] = (rows[v].0.min(u), rows[v].1.max(u));
+        cols[u] = (cols[u].0.min(v), cols[u].1.max(v));
+    }
+    let inside = inner
+        .iter()
+        .filter(|&&i| {
+            let (u, v) = grid.uv(i);
+            (rows[v].0..=rows[v].1).contains(&u) || (cols[u].0..=cols[u].1).contains(&v)
+        })
+        .count();
+    inside as f64 >= ENCLOSED_MIN_FRACTION * inner.len() as f64
 }
 
 impl Colour<'_> {

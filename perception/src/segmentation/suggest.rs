@@ -749,7 +749,7 @@ const ENCLOSED_MIN_FRACTION: f64 = 0.9;
 /// depth-continuously, along at most [`MAX_ENCLOSED_CONTACT`] of its outline, and whose
 /// union with it lies within `absorb_slab_m` of one plane (95% of its points). Colour is not
 /// asked: this is how a wheel's spokes and hub of another colour rejoin the rim that the
-/// colour split parted them from, and a knob on a plate rejoins the plate.
+/// colour split parted them from.
 fn merge_enclosed(
     grid: &Grid,
     points: &[Point3],
@@ -765,11 +765,32 @@ fn merge_enclosed(
             owner[i as usize] = ci as u32;
         }
     }
+    // Image bounding boxes (u0, v0, u1, v1). An enclosed pixel lies in its encloser's box, so
+    // a piece with too few pixels in a larger cluster's box cannot be enclosed by it: a cheap
+    // test that spares most pieces the outline walk below.
+    let bbox = |c: &[u32]| {
+        c.iter().fold((usize::MAX, usize::MAX, 0, 0), |(u0, v0, u1, v1), &i| {
+            let (u, v) = grid.uv(i);
+            (u0.min(u), v0.min(v), u1.max(u), v1.max(v))
+        })
+    };
+    let mut boxes: Vec<(usize, usize, usize, usize)> = clusters.iter().map(|c| bbox(c)).collect();
+    let holds = |a: (usize, usize, usize, usize), b: &[u32]| {
+        let inside = b
+            .iter()
+            .filter(|&&i| {
+                let (u, v) = grid.uv(i);
+                (a.0..=a.2).contains(&u) && (a.1..=a.3).contains(&v)
+            })
+            .count();
+        inside as f64 >= ENCLOSED_MIN_FRACTION * b.len() as f64
+    };
     // Smallest pieces first: each looks for its encloser among the clusters it touches.
     let mut order: Vec<usize> = (0..clusters.len()).collect();
     order.sort_by_key(|&c| (clusters[c].len(), c));
     for b in order {
-        if clusters[b].is_empty() {
+        let n = clusters[b].len();
+        if n == 0 || !(0..clusters.len()).any(|a| clusters[a].len() > n && holds(boxes[a], &clusters[b])) {
             continue;
         }
         // Per touching cluster: outline pixels of b that touch it.
@@ -792,8 +813,10 @@ fn merge_enclosed(
                 *touching.entry(o).or_default() += 1;
             }
         }
-        let mut candidates: Vec<(u32, usize)> =
-            touching.into_iter().filter(|&(a, _)| clusters[a as usize].len() > clusters[b].len()).collect();
+        let mut candidates: Vec<(u32, usize)> = touching
+            .into_iter()
+            .filter(|&(a, _)| clusters[a as usize].len() > n && holds(boxes[a as usize], &clusters[b]))
+            .collect();
         candidates.sort_by_key(|&(a, _)| std::cmp::Reverse(clusters[a as usize].len()));
         for (a, contact) in candidates {
             let a = a as usize;
@@ -817,6 +840,8 @@ fn merge_enclosed(
             }
             clusters[a] = union;
             clusters[b] = Vec::new();
+            let (x, y) = (boxes[a], boxes[b]);
+            boxes[a] = (x.0.min(y.0), x.1.min(y.1), x.2.max(y.2), x.3.max(y.3));
             break;
         }
     }

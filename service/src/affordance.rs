@@ -180,7 +180,7 @@ pub async fn select(api: &PerceptionApi, req: SelectRequest) -> Result<SelectRes
                 },
                 view_from_cloud: match &v.view_from_camera {
                     Some(t) => convert::decode_transform(t, "view.view_from_camera").map_err(ServiceError::from)?,
-                    None => nalgebra::Isometry3::identity(),
+                    None => Isometry3::identity(),
                 },
             },
         }
@@ -283,7 +283,7 @@ pub fn step_suggestion(
 
 use std::pin::Pin;
 
-use nalgebra::{Point3 as NPoint3, Unit, Vector3 as NVector3};
+use nalgebra::{Isometry3, Point3 as NPoint3, Unit, Vector3 as NVector3};
 use surrogate_imgproc::{CannyParams, canny_rgb8};
 use surrogate_perception::articulation::{self, ArticulationParams, JointClass as AClass, PoseSample};
 use surrogate_perception::fitting::{
@@ -493,6 +493,15 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
     };
     let tracker = Tracker::new(&model, TrackerParams::default())
         .map_err(|e| ServiceError::invalid(e.field().unwrap_or("selection_id"), e.to_string()))?;
+    // The joint is estimated from the pose of a frame at the segment's centroid. The tracked
+    // pose's own origin is the first camera's, about a metre from the part, where each 0.5 deg
+    // of rotation error moves it 9 mm: position noise that the estimator's 2 mm per-axis model
+    // does not expect (the lever's axis came out 10 mm from the supervisor's, 4 mm now).
+    let segment_from_centroid = {
+        let sum = model.iter().fold(NVector3::zeros(), |a, p| a + NVector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        let c = sum / model.len() as f64;
+        Isometry3::translation(c.x, c.y, c.z)
+    };
     let max_frames = req.max_frames;
     let (tx, rx) = mpsc::channel(2);
     let api = api.clone();
@@ -536,8 +545,8 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
             tracker = Some(t);
             let time_s = frame.timestamp.seconds as f64 + frame.timestamp.nanos as f64 * 1e-9;
             if u.state == TState::Tracking && samples.last().is_none_or(|last| time_s > last.time_s) {
-                samples
-                    .push(PoseSample { time_s, base_from_part: u.base_from_segment.unwrap_or(u.camera_from_segment) });
+                let base_from_segment = u.base_from_segment.unwrap_or(u.camera_from_segment);
+                samples.push(PoseSample { time_s, base_from_part: base_from_segment * segment_from_centroid });
                 // Bounded work per frame over any track length: past the cap every other
                 // sample goes, so the poses keep spanning the whole motion (the travelled
                 // angle is what separates the joint types) at half the density.

@@ -388,3 +388,34 @@ fn invalid_input_names_the_field() {
     let u = tracker.update_with_roi_normals(cpu(), &f.cloud, &K, None).expect("update");
     assert_eq!((u.sequence, u.state), (0, TrackState::Tracking));
 }
+
+/// The lever of each of 24 random layouts, as `lever_in_random_layout`: the spread of the
+/// median errors over layouts, printed, and every layout held to the target.
+#[test]
+#[ignore = "issue 4 target not met: the median rotation error exceeds 0.5 deg in 11 of 24 random layouts (median over layouts 0.50, worst 0.95 deg; every layout within 1.2 mm)"]
+fn lever_in_every_random_layout() {
+    let mut worst = Vec::new();
+    for seed in 0..24u64 {
+        let scene = Scene::random_busy_box(seed);
+        let (lo, hi) = {
+            let m = scene.mechanism("lever").expect("lever");
+            (m.joint.lower, m.joint.upper)
+        };
+        let start = (lo + 0.05).max(-0.5);
+        let q: Vec<f64> =
+            (0..30).map(|i| (start + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ).min(hi - 0.01)).collect();
+        let seq = render_sequence(scene, "lever", &q, 7 + seed);
+        let run = track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi);
+        let (t, r) = (median(run.translation_errors_m.clone()), median(run.rotation_errors_deg.clone()));
+        let lost = run.updates.iter().filter(|u| u.state != TrackState::Tracking).count();
+        eprintln!(
+            "layout {seed}: {} model points, median {:.2} mm / {r:.3} deg, {lost} frames not tracking",
+            seq.model.len(),
+            t * 1e3
+        );
+        if t > 0.002 || r > 0.5 || lost > 0 {
+            worst.push(format!("layout {seed}: {:.2} mm / {r:.3} deg, {lost} not tracking", t * 1e3));
+        }
+    }
+    assert!(worst.is_empty(), "{} of 24 layouts miss 2 mm / 0.5 deg: {worst:?}", worst.len());
+}

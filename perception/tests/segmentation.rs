@@ -705,6 +705,23 @@ fn tasks_layout_suggestions_are_whole_parts(k: &dyn Kernels) {
         // steering wheel runs off the image's right edge: neither is whole to begin with.
         if !matches!(m.kind, MechanismKind::BoxFlap | MechanismKind::SteeringWheel) {
             assert!(best >= 0.9, "{}: the best suggestion's IoU is {best:.3}", m.name);
+            // Nothing of the mechanism's static parts (a valve's stem shows through its rim):
+            // the tracker would hold on to them.
+            let fixed: Vec<u16> = f
+                .scene
+                .labels()
+                .iter()
+                .filter(|l| l.mechanism.as_deref() == Some(m.name.as_str()) && !l.moving)
+                .map(|l| l.id)
+                .collect();
+            let first = s.first().map(|s| s.indices.as_slice()).unwrap_or_default();
+            let on_fixed = first.iter().filter(|&&i| fixed.contains(&f.frame.labels[i as usize])).count();
+            assert!(
+                on_fixed as f64 <= 0.01 * first.len() as f64,
+                "{}: {on_fixed} of the best suggestion's {} pixels are on its static parts",
+                m.name,
+                first.len()
+            );
             checked += 1;
         }
     }

@@ -740,6 +740,11 @@ fn merge_coplanar_neighbours(
 /// stays a part of its own.
 pub const MAX_ENCLOSED_CONTACT: f64 = 0.8;
 
+/// An enclosed piece may reach this far behind its encloser's back (the 5th percentile of
+/// each one's signed distance from the encloser's plane), metres. On the busy box a valve's
+/// hub and spoke roots reach up to 1.9 cm behind its rim's back, the stem it turns on 10 cm.
+const BEHIND_TOLERANCE_M: f64 = 0.025;
+
 /// The share of a piece's pixels that must lie between its encloser's pixels in their image
 /// row or column: the rim of a wheel may be cut off by what stands in front of it (the spoke
 /// that runs down to a hidden part of the rim has rim beside it, not below it).
@@ -832,6 +837,18 @@ fn merge_enclosed(
             let (_, p95, _) = dist.select_nth_unstable_by(k, f64::total_cmp);
             if *p95 > slab {
                 continue;
+            }
+            // Nothing from far behind the encloser: the stem a valve turns on shows through
+            // its rim, and the union's 95th percentile does not see a piece that small.
+            if let Some(outer) = refit_plane(points, &clusters[a]) {
+                let back = |c: &[u32]| {
+                    let mut d: Vec<f64> = c.iter().map(|&i| outer.distance(&points[i as usize])).collect();
+                    let k = d.len() / 20;
+                    *d.select_nth_unstable_by(k, f64::total_cmp).1
+                };
+                if back(&clusters[b]) < back(&clusters[a]) - BEHIND_TOLERANCE_M {
+                    continue;
+                }
             }
             let mut union = union;
             union.sort_unstable();

@@ -224,8 +224,9 @@ fn roi_normals_track_like_full_frame_normals() {
     }
 }
 
-/// The lever of a random layout turning at 30 deg/s for 30 frames.
-fn lever_in_random_layout(seed: u64) {
+/// The lever of a random layout turning at 30 deg/s for 30 frames, tracked: the run and the
+/// number of model points.
+fn track_lever_in_random_layout(seed: u64) -> (Run, usize) {
     let scene = Scene::random_busy_box(seed);
     let (lo, hi) = {
         let m = scene.mechanism("lever").expect("lever");
@@ -235,7 +236,11 @@ fn lever_in_random_layout(seed: u64) {
     let q: Vec<f64> =
         (0..30).map(|i| (start + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ).min(hi - 0.01)).collect();
     let seq = render_sequence(scene, "lever", &q, 7 + seed);
-    let run = track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi);
+    (track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi), seq.model.len())
+}
+
+fn lever_in_random_layout(seed: u64) {
+    let (run, _) = track_lever_in_random_layout(seed);
     assert_accurate(&run, &format!("lever, random layout {seed}"), 0.002, 0.5);
 }
 
@@ -396,21 +401,11 @@ fn invalid_input_names_the_field() {
 fn lever_in_every_random_layout() {
     let mut worst = Vec::new();
     for seed in 0..24u64 {
-        let scene = Scene::random_busy_box(seed);
-        let (lo, hi) = {
-            let m = scene.mechanism("lever").expect("lever");
-            (m.joint.lower, m.joint.upper)
-        };
-        let start = (lo + 0.05).max(-0.5);
-        let q: Vec<f64> =
-            (0..30).map(|i| (start + LEVER_RATE_RAD_PER_S * i as f64 / FRAME_RATE_HZ).min(hi - 0.01)).collect();
-        let seq = render_sequence(scene, "lever", &q, 7 + seed);
-        let run = track(cpu(), &seq, q.len(), TrackerParams::default(), Normals::Roi);
+        let (run, model_points) = track_lever_in_random_layout(seed);
         let (t, r) = (median(run.translation_errors_m.clone()), median(run.rotation_errors_deg.clone()));
         let lost = run.updates.iter().filter(|u| u.state != TrackState::Tracking).count();
         eprintln!(
-            "layout {seed}: {} model points, median {:.2} mm / {r:.3} deg, {lost} frames not tracking",
-            seq.model.len(),
+            "layout {seed}: {model_points} model points, median {:.2} mm / {r:.3} deg, {lost} frames not tracking",
             t * 1e3
         );
         if t > 0.002 || r > 0.5 || lost > 0 {

@@ -716,11 +716,7 @@ fn merge_coplanar_neighbours(
             continue;
         }
         let mut union: Vec<u32> = members[ra].iter().chain(&members[rb]).copied().collect();
-        let Some(plane) = refit_plane(points, &union) else { continue };
-        let mut dist: Vec<f64> = union.iter().map(|&i| plane.distance(&points[i as usize]).abs()).collect();
-        let k = (dist.len() * 95 / 100).min(dist.len() - 1);
-        let (_, p95, _) = dist.select_nth_unstable_by(k, f64::total_cmp);
-        if *p95 <= slab {
+        if in_one_slab(points, &union, slab) {
             union.sort_unstable();
             members[ra] = union;
             members[rb] = Vec::new();
@@ -730,6 +726,15 @@ fn merge_coplanar_neighbours(
         }
     }
     members.into_iter().filter(|m| !m.is_empty()).collect()
+}
+
+/// Whether 95% of `idx` lie within `slab_m` of their least-squares plane (false when they
+/// have none): the test both merges put a union to.
+fn in_one_slab(points: &[Point3], idx: &[u32], slab_m: f64) -> bool {
+    let Some(plane) = refit_plane(points, idx) else { return false };
+    let mut dist: Vec<f64> = idx.iter().map(|&i| plane.distance(&points[i as usize]).abs()).collect();
+    let k = (dist.len() * 95 / 100).min(dist.len() - 1);
+    *dist.select_nth_unstable_by(k, f64::total_cmp).1 <= slab_m
 }
 
 /// At most this fraction of an enclosed piece's outline may touch its encloser for
@@ -830,12 +835,8 @@ fn merge_enclosed(
             if contact_fraction > MAX_ENCLOSED_CONTACT || !enclosed {
                 continue;
             }
-            let union: Vec<u32> = clusters[a].iter().chain(&clusters[b]).copied().collect();
-            let Some(plane) = refit_plane(points, &union) else { continue };
-            let mut dist: Vec<f64> = union.iter().map(|&i| plane.distance(&points[i as usize]).abs()).collect();
-            let k = (dist.len() * 95 / 100).min(dist.len() - 1);
-            let (_, p95, _) = dist.select_nth_unstable_by(k, f64::total_cmp);
-            if *p95 > slab {
+            let mut union: Vec<u32> = clusters[a].iter().chain(&clusters[b]).copied().collect();
+            if !in_one_slab(points, &union, slab) {
                 continue;
             }
             // Nothing from far behind the encloser: the stem a valve turns on shows through
@@ -850,7 +851,6 @@ fn merge_enclosed(
                     continue;
                 }
             }
-            let mut union = union;
             union.sort_unstable();
             for &i in &clusters[b] {
                 owner[i as usize] = a as u32;

@@ -50,6 +50,11 @@ const TELEOP_FREE_TARGET_RAD: f64 = 0.2;
 const TELEOP_HOLDING_TARGET_RAD: f64 = 0.08;
 const TELEOP_MAX_STEP_RAD: f64 = 0.2;
 const TELEOP_MIN_STEP_RAD: f64 = 0.005;
+/// Where the hand closes on the part and at the path's end he settles every joint this
+/// close to its goal. Within `TELEOP_MIN_STEP_RAD` of each, the hand sat up to about 5 mm
+/// off the planned grasp and end, and the lever's push varied from 88% to 101% of its goal
+/// from run to run; a watching operator lines the hand up and pushes until the part is there.
+const TELEOP_FINAL_SETTLE_RAD: f64 = 0.001;
 /// Largest joint step of the fine staircase a cornered operator takes along the planned path.
 const TELEOP_FINE_RAD: f64 = 0.02;
 /// The waypoints before the grasp that count as near the part.
@@ -63,12 +68,14 @@ enum JointOrder {
 }
 
 /// How a teleoperation staircase steps: at most `max_step`, halved while nothing can move
-/// down to `min_step`, the joints in `order`.
+/// down to `min_step`, the joints in `order`; a joint within `settle` of its target has
+/// arrived.
 #[derive(Debug, Clone, Copy)]
 struct Stairs {
     max_step: f64,
     min_step: f64,
     order: JointOrder,
+    settle: f64,
 }
 
 /// How long a task's execution may take (wall clock) before the script gives up.
@@ -815,11 +822,15 @@ impl Supervisor {
                 continue;
             }
             let hold = holding.then_some(holding_at);
+            let settle = |m: usize| {
+                if m + 1 == path.len() || m + 1 == grasp_at { TELEOP_FINAL_SETTLE_RAD } else { TELEOP_MIN_STEP_RAD }
+            };
             let mut steps = Vec::new();
             let stairs = Stairs {
                 max_step: TELEOP_MAX_STEP_RAD,
                 min_step: TELEOP_MIN_STEP_RAD,
                 order: JointOrder::ShoulderFirst,
+                settle: settle(k),
             };
             if !self.staircase(&mut q, target, stairs, hold, &mut steps).await? {
                 // Cornered: he backs off the way he came and follows every waypoint since the
@@ -856,7 +867,12 @@ impl Supervisor {
                                 .staircase(
                                     &mut q,
                                     &via,
-                                    Stairs { max_step: TELEOP_FINE_RAD, min_step, order },
+                                    Stairs {
+                                        max_step: TELEOP_FINE_RAD,
+                                        min_step,
+                                        order,
+                                        settle: if piece == pieces { settle(m) } else { TELEOP_MIN_STEP_RAD },
+                                    },
                                     hold,
                                     &mut fine,
                                 )
@@ -905,10 +921,9 @@ impl Supervisor {
         holding_at: Option<pb::Vector3>,
         steps: &mut Vec<(usize, f64)>,
     ) -> anyhow::Result<bool> {
-        let Stairs { mut max_step, min_step, order } = stairs;
+        let Stairs { mut max_step, min_step, order, settle } = stairs;
         loop {
-            let mut pending: Vec<usize> =
-                (0..q.len()).filter(|&j| (target[j] - q[j]).abs() >= TELEOP_MIN_STEP_RAD).collect();
+            let mut pending: Vec<usize> = (0..q.len()).filter(|&j| (target[j] - q[j]).abs() >= settle).collect();
             if order == JointOrder::WristFirst {
                 pending.reverse();
             }

@@ -15,6 +15,11 @@ use surrogate_perception::segmentation::{
 };
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
 
+// The service's allocator (see its main.rs), so the figures are the service's.
+#[cfg(not(target_env = "msvc"))]
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 /// The default busy box's frame and a rectangle 1.5x the flap's bounding box.
 fn frame_and_rect() -> (DepthImage, Vec<u8>, PixelRect) {
     let scene = Scene::default_busy_box();

@@ -11,6 +11,11 @@ use surrogate_compute::{Cloud, DepthImage, Engine, Intrinsics, Kernels, Point3};
 use surrogate_perception::tracking::{TrackState, Tracker, TrackerParams};
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
 
+// The service's allocator (see its main.rs), so the figures are the service's.
+#[cfg(not(target_env = "msvc"))]
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 const K: Intrinsics = Intrinsics::KINECT_640X480;
 const FRAMES: usize = 16;
 

@@ -16,6 +16,11 @@ use surrogate_perception::segmentation::{
 };
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
 
+// The service's allocator (see its main.rs), so the figures are the service's.
+#[cfg(not(target_env = "msvc"))]
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn percentile_ms(samples_s: &mut [f64], p: f64) -> f64 {
     samples_s.sort_by(f64::total_cmp);
     samples_s[((samples_s.len() - 1) as f64 * p).round() as usize] * 1e3

@@ -24,6 +24,11 @@ use surrogate_compute::{BackendChoice, DepthImage, Engine, Intrinsics, Kernels, 
 use surrogate_perception::tracking::{Prediction, TrackAssociation, TrackState, Tracker, TrackerParams};
 use surrogate_sim::{JointKind, NoiseModel, Renderer, Scene, VirtualKinect};
 
+// The service's allocator (see its main.rs), so the figures are the service's.
+#[cfg(not(target_env = "msvc"))]
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 const K: Intrinsics = Intrinsics::KINECT_640X480;
 const FRAME_RATE_HZ: f64 = 30.0;
 

@@ -17,6 +17,13 @@ use surrogate_service::sources::replay::ReplayConfig;
 use surrogate_service::sources::sim::SimConfig;
 use surrogate_sim::{NoiseModel, Script};
 
+// glibc's malloc gave the large per-call buffers (a frame's normals, the segmentation's
+// per-pixel scratch) back to the kernel and faulted them in again on the next call: a fifth
+// of the segmentation benchmark's CPU on the 2-core machine. jemalloc keeps them.
+#[cfg(not(target_env = "msvc"))]
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 #[derive(Debug, Parser)]
 #[command(name = "surrogate", version, about = "Surrogate gRPC service and simulated busy box")]
 struct Cli {

@@ -144,6 +144,13 @@ pub fn window_normal(cloud: &Cloud, u: u32, v: u32, params: &NormalParams) -> Po
             ss[5] += d[2] * d[2];
         }
     }
+    normal_from_sums(n, s, ss, p, params)
+}
+
+/// The normal from a window's sums (count, sum and sum of products of the offsets from the
+/// centre `p`): shared by the per-pixel and the row kernels, so both give the same bits.
+#[inline]
+fn normal_from_sums(n: u32, s: [f32; 3], ss: [f32; 6], p: Point3, params: &NormalParams) -> Point3 {
     if n < params.min_neighbors {
         return NAN3;
     }
@@ -160,6 +167,95 @@ pub fn window_normal(cloud: &Cloud, u: u32, v: u32, params: &NormalParams) -> Po
     match smallest_eigenvector(cov) {
         Some(nrm) => orient_towards_origin(nrm, p),
         None => NAN3,
+    }
+}
+
+/// Pixels one row kernel call handles side by side.
+const LANES: usize = 8;
+
+/// An organised cloud's coordinates as three planes (x, y, z), for [`window_normals_row`].
+#[derive(Debug)]
+pub struct CloudPlanes {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+}
+
+impl CloudPlanes {
+    pub fn new(cloud: &Cloud) -> Self {
+        Self {
+            x: cloud.points.iter().map(|p| p[0]).collect(),
+            y: cloud.points.iter().map(|p| p[1]).collect(),
+            z: cloud.points.iter().map(|p| p[2]).collect(),
+        }
+    }
+}
+
+/// The window normals of row `v` of `cloud` into `out` (`cloud.width` of them), equal bit
+/// for bit to [`window_normal`] at each pixel. Where the whole window lies inside the image,
+/// [`LANES`] neighbouring pixels are summed side by side over `planes` (the compiler turns
+/// those lanes into vector instructions); each lane adds the same offsets in the same order
+/// as the per-pixel loop, skipping by selection instead of a branch. The image's border
+/// pixels take the per-pixel loop.
+pub fn window_normals_row(cloud: &Cloud, planes: &CloudPlanes, v: u32, params: &NormalParams, out: &mut [Point3]) {
+    let (w, h) = (cloud.width as usize, cloud.height as usize);
+    let r = params.window_radius_px as usize;
+    let v = v as usize;
+    let (lo, hi) = if v >= r && v + r < h && w > 2 * r { (r, w - r) } else { (0, 0) };
+    for u in (0..lo).chain(hi..w) {
+        out[u] = window_normal(cloud, u as u32, v as u32, params);
+    }
+    let max_d2 = params.max_distance_m * params.max_distance_m;
+    let mut u = lo;
+    while u < hi {
+        if u + LANES > hi {
+            out[u] = window_normal(cloud, u as u32, v as u32, params);
+            u += 1;
+            continue;
+        }
+        let centre = v * w + u;
+        let px: [f32; LANES] = std::array::from_fn(|l| planes.x[centre + l]);
+        let py: [f32; LANES] = std::array::from_fn(|l| planes.y[centre + l]);
+        let pz: [f32; LANES] = std::array::from_fn(|l| planes.z[centre + l]);
+        let mut n = [0u32; LANES];
+        let mut s = [[0f32; LANES]; 3];
+        let mut ss = [[0f32; LANES]; 6];
+        for vv in v - r..=v + r {
+            for uu in u - r..=u + r {
+                let at = vv * w + uu;
+                let (qx, qy, qz) = (&planes.x[at..at + LANES], &planes.y[at..at + LANES], &planes.z[at..at + LANES]);
+                for l in 0..LANES {
+                    let d = [qx[l] - px[l], qy[l] - py[l], qz[l] - pz[l]];
+                    let finite = qx[l].is_finite() & qy[l].is_finite() & qz[l].is_finite();
+                    let take = finite & !(dot(d, d) > max_d2);
+                    // A skipped offset becomes +0.0 (a NaN times 0 would not): adding it
+                    // leaves every sum's bits as they were, since no sum is ever -0.0.
+                    let keep = (take as u32).wrapping_neg();
+                    let d = d.map(|x| f32::from_bits(x.to_bits() & keep));
+                    n[l] += take as u32;
+                    s[0][l] += d[0];
+                    s[1][l] += d[1];
+                    s[2][l] += d[2];
+                    ss[0][l] += d[0] * d[0];
+                    ss[1][l] += d[0] * d[1];
+                    ss[2][l] += d[0] * d[2];
+                    ss[3][l] += d[1] * d[1];
+                    ss[4][l] += d[1] * d[2];
+                    ss[5][l] += d[2] * d[2];
+                }
+            }
+        }
+        for l in 0..LANES {
+            let p = [px[l], py[l], pz[l]];
+            out[u + l] = if is_finite(&p) {
+                let sums = [s[0][l], s[1][l], s[2][l]];
+                let prods = [ss[0][l], ss[1][l], ss[2][l], ss[3][l], ss[4][l], ss[5][l]];
+                normal_from_sums(n[l], sums, prods, p, params)
+            } else {
+                NAN3
+            };
+        }
+        u += LANES;
     }
 }
 
@@ -215,4 +311,65 @@ pub fn normals_knn(points: &[Point3], k: usize, viewpoint: Point3) -> Result<Vec
             if dot(n, to_view) < 0.0 { [-n[0], -n[1], -n[2]] } else { n }
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A noisy organised surface with a depth step, holes and a far background: the cases
+    /// where the lanes' selections stand in for the per-pixel loop's branches.
+    fn cloud(width: u32, height: u32, seed: u64) -> Cloud {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut points = Vec::new();
+        for v in 0..height {
+            for u in 0..width {
+                let (x, y) = ((u as f32 - width as f32 / 2.0) * 0.002, (v as f32 - height as f32 / 2.0) * 0.002);
+                let step = if u > width / 2 { 0.02 + 0.04 * (v % 3) as f32 } else { 0.0 };
+                let z = 1.0 + 0.1 * x + 0.05 * y + step + 0.002 * next();
+                let r = next();
+                points.push(if r < 0.1 {
+                    NAN3
+                } else if r < 0.12 {
+                    [x * 3.0, y * 3.0, 3.0]
+                } else {
+                    [x, y, z]
+                });
+            }
+        }
+        Cloud { width, height, points }
+    }
+
+    #[test]
+    fn the_row_kernel_equals_the_per_pixel_loop_bit_for_bit() {
+        for (width, height, radius, seed) in
+            [(64, 40, 3, 1), (37, 23, 2, 2), (9, 9, 3, 3), (5, 12, 3, 4), (50, 31, 5, 5)]
+        {
+            let c = cloud(width, height, seed);
+            let planes = CloudPlanes::new(&c);
+            let params = NormalParams { window_radius_px: radius, max_distance_m: 0.03, min_neighbors: 6 };
+            let mut row = vec![NAN3; width as usize];
+            let (mut compared, mut finite) = (0, 0);
+            for v in 0..height {
+                window_normals_row(&c, &planes, v, &params, &mut row);
+                for u in 0..width {
+                    let want = window_normal(&c, u, v, &params);
+                    let got = row[u as usize];
+                    assert_eq!(
+                        want.map(f32::to_bits),
+                        got.map(f32::to_bits),
+                        "{width}x{height} r {radius}: ({u}, {v})"
+                    );
+                    compared += 1;
+                    finite += is_finite(&got) as usize;
+                }
+            }
+            // Both kinds of result are compared, not only the holes.
+            assert!(finite * 4 > compared, "{finite} of {compared} normals known");
+        }
+    }
 }

@@ -224,11 +224,12 @@ impl Kernels for CpuBackend {
 
     fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<Point3>> {
         validate_normals_input(cloud, params)?;
-        let w = cloud.width;
-        Ok((0..cloud.points.len() as u32)
-            .into_par_iter()
-            .map(|i| normals::window_normal(cloud, i % w, i / w, params))
-            .collect())
+        let planes = normals::CloudPlanes::new(cloud);
+        let mut out = vec![NAN3; cloud.points.len()];
+        out.par_chunks_mut(cloud.width as usize)
+            .enumerate()
+            .for_each(|(v, row)| normals::window_normals_row(cloud, &planes, v as u32, params, row));
+        Ok(out)
     }
 
     fn icp(&self, source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {

@@ -28,6 +28,8 @@ use common::{cpu, gpu};
 struct Figures {
     wheel_axis_deg: Vec<f64>,
     wheel_radius_mm: Vec<f64>,
+    /// How far the fitted centre lies from the true axis.
+    wheel_offset_mm: Vec<f64>,
     wheel_no_model: usize,
     hinge_axis_deg: Vec<f64>,
     lever_axis_deg: Vec<f64>,
@@ -141,8 +143,9 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 };
                 let r = radius.unwrap_or(f64::NAN);
                 let radius_err = (r - (rim + tube)).abs().min((r - (rim - tube)).abs()) * 1e3;
+                let offset_mm = off_axis_mm(point, &origin_cam.coords, &axis_cam);
                 println!(
-                    "{:?} layout {layout}: axis {axis_err:.2} deg, radius {:.1} mm (rim {:.0} +- {:.0} mm): err {radius_err:.1} mm, {} chains",
+                    "{:?} layout {layout}: axis {axis_err:.2} deg, {offset_mm:.1} mm off it, radius {:.1} mm (rim {:.0} +- {:.0} mm): err {radius_err:.1} mm, {} chains",
                     m.kind,
                     r * 1e3,
                     rim * 1e3,
@@ -151,12 +154,11 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 );
                 fig.wheel_axis_deg.push(axis_err);
                 fig.wheel_radius_mm.push(radius_err);
+                fig.wheel_offset_mm.push(offset_mm);
             } else {
                 // Where the line lies is not one of the figures, but an arc about the
                 // wrong edge fails however well its direction agrees.
-                let from_origin = point - origin_cam.coords;
-                let axis_unit = axis_cam.normalize();
-                let offset_mm = (from_origin - axis_unit * from_origin.dot(&axis_unit)).norm() * 1e3;
+                let offset_mm = off_axis_mm(point, &origin_cam.coords, &axis_cam);
                 println!(
                     "{:?} layout {layout}: hinge axis {axis_err:.2} deg, {offset_mm:.0} mm from the true axis, {} chains",
                     m.kind, fit.chains
@@ -174,12 +176,13 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
         }
     }
     println!(
-        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm; hinges n={} (no model {}) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}",
+        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm, median centre {:.1} mm off the axis; hinges n={} (no model {}) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}",
         k.info().kind,
         fig.wheel_axis_deg.len(),
         fig.wheel_no_model,
         median(&fig.wheel_axis_deg),
         median(&fig.wheel_radius_mm),
+        median(&fig.wheel_offset_mm),
         fig.hinge_axis_deg.len(),
         fig.hinge_no_model,
         median(&fig.hinge_axis_deg),
@@ -189,6 +192,12 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
         fig.skipped
     );
     fig
+}
+
+/// The distance of `point` from the line through `origin` along `axis`, millimetres.
+fn off_axis_mm(point: &Vector3<f64>, origin: &Vector3<f64>, axis: &Vector3<f64>) -> f64 {
+    let (d, a) = (point - origin, axis.normalize());
+    (d - a * d.dot(&a)).norm() * 1e3
 }
 
 /// Degrees of the rim's circle covered by its visible pixels, around the wheel's projected
@@ -233,6 +242,14 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(fig.wheel_axis_deg.len() >= 16, "only {} wheel cases", fig.wheel_axis_deg.len());
     assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
     assert!(median(&fig.wheel_radius_mm) <= 5.0, "median wheel radius error {:.1} mm", median(&fig.wheel_radius_mm));
+    // Not one of the figures, but a wheel turned about a centre off its axis falls
+    // short (the tasks' valve turned 0.87 of its goal about one 19 mm off): 1.0 mm at the time
+    // of writing, 5.2 mm when the centre came from a ring through the rim's seen surface.
+    assert!(
+        median(&fig.wheel_offset_mm) <= 3.0,
+        "median wheel centre {:.1} mm off the axis",
+        median(&fig.wheel_offset_mm)
+    );
     assert!(fig.hinge_axis_deg.len() >= 16, "only {} hinge cases", fig.hinge_axis_deg.len());
     assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));

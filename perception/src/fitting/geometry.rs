@@ -400,3 +400,181 @@ pub fn fit_line_3d(points: &[Vector3<f64>]) -> Result<LineFit, FitError> {
         n_points: n,
     })
 }
+
+/// A torus about a given axis direction: a rim's tube.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TorusFit {
+    /// The centre of the tube's core circle.
+    pub center_m: Vector3<f64>,
+    /// Unit axis, on the side of the outline circle's normal.
+    pub axis: Vector3<f64>,
+    /// Core (major) radius and tube (minor) radius.
+    pub radius_m: f64,
+    pub tube_radius_m: f64,
+    /// Weighted RMS distance of the points from the tube's surface.
+    pub rms_m: f64,
+}
+
+/// Tube radii a fit may end with; outside them the points are no tube (a flat ring, a face).
+const TORUS_TUBE_RADIUS_M: std::ops::RangeInclusive<f64> = 0.003..=0.05;
+/// Residuals beyond this are down-weighted (Huber): a spoke's or hub's points near the rim.
+const TORUS_HUBER_M: f64 = 0.003;
+/// The torus's axis may turn this far from the outline circle's (whose plane an outline
+/// leaning out of it tilted by 7-8 degrees on the tasks' valve); beyond, the two are not one
+/// rim.
+const TORUS_MAX_TILT_RAD: f64 = 0.35;
+
+/// Fits a torus to surface points of a rim's tube, from a circle fitted to its outline
+/// (`center_m`, unit `normal`, `radius_m`): Gauss-Newton with Huber weights over the centre
+/// (three coordinates), the axis's tilt (two angles), the core radius and the tube radius.
+/// What a camera sees of a tube lies on one side of its core circle (the near and upper
+/// side, from above), so a circle fitted to those points, or to the tube's outlines, sits off
+/// the wheel's axis by a good part of the tube radius; the tube's surface itself has the
+/// axis where the wheel's is, and its direction. None when it does not converge to a tube within
+/// [`TORUS_MAX_TILT_RAD`] of `normal`.
+pub fn fit_torus_about_axis(
+    points: &[Vector3<f64>],
+    center_m: Vector3<f64>,
+    normal: Vector3<f64>,
+    radius_m: f64,
+) -> Option<TorusFit> {
+    if points.len() < 20 || !(radius_m > 0.0) || !(normal.norm() > 0.5) {
+        return None;
+    }
+    let n0 = normal.normalize();
+    // Gauss-Newton from a core radius: the fit and the weighted RMS where it ends.
+    let descend = |core_m: f64| -> Option<(TorusFit, Vector3<f64>)> {
+        let (mut c, mut n) = (center_m - 0.01 * n0, n0);
+        let mut e0 = any_perpendicular(&n);
+        let mut e1 = n.cross(&e0);
+        let (mut major, mut minor, mut rms) = (core_m, 0.01, f64::INFINITY);
+        for iteration in 0..40 {
+            // Wide first, so a start some millimetres off is not held by a spoke's root.
+            let huber_m = TORUS_HUBER_M * [4.0, 2.0, 1.0][(iteration / 8).min(2)];
+            let mut jtj = nalgebra::SMatrix::<f64, 7, 7>::zeros();
+            let mut jtr = nalgebra::SVector::<f64, 7>::zeros();
+            let (mut sum_w, mut sum_wr2) = (0.0, 0.0);
+            for p in points {
+                let q = p - c;
+                let (x, y, h) = (q.dot(&e0), q.dot(&e1), q.dot(&n));
+                let rho = (x * x + y * y).sqrt();
+                let dist = ((rho - major).powi(2) + h * h).sqrt();
+                if rho < 1e-9 || dist < 1e-9 {
+                    continue;
+                }
+                let r = dist - minor;
+                let w = if r.abs() <= huber_m { 1.0 } else { huber_m / r.abs() };
+                let radial = (rho - major) / dist;
+                let (dx, dy, dh) = (radial * x / rho, radial * y / rho, h / dist);
+                // Centre moves along e0, e1, n; the points turn about e0 and e1 through the
+                // centre (e0 x q = y n - h e1, e1 x q = h e0 - x n); core and tube radius.
+                let j = nalgebra::SVector::<f64, 7>::from_column_slice(&[
+                    -dx,
+                    -dy,
+                    -dh,
+                    -dy * h + dh * y,
+                    dx * h - dh * x,
+                    -radial,
+                    -1.0,
+                ]);
+                jtj += w * j * j.transpose();
+                jtr += w * r * j;
+                sum_w += w;
+                sum_wr2 += w * r * r;
+            }
+            rms = (sum_wr2 / sum_w.max(1e-12)).sqrt();
+            let step = -(jtj.try_inverse()? * jtr);
+            // Steps of at most 1 cm (or 0.01 rad): a start far off does not run away.
+            let step = step * (0.01 / step.norm()).min(1.0);
+            if !step.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            c += step[0] * e0 + step[1] * e1 + step[2] * n;
+            // Turning the points by (w0, w1) is turning the tube's frame by the opposite.
+            let turn = nalgebra::Rotation3::new(-(step[3] * e0 + step[4] * e1));
+            n = (turn * n).normalize();
+            e0 = (turn * e0 - n * (turn * e0).dot(&n)).normalize();
+            e1 = n.cross(&e0);
+            major += step[5];
+            minor += step[6];
+            if step.norm() < 1e-7 && iteration >= 16 {
+                break;
+            }
+        }
+        let axis = if n.dot(&n0) < 0.0 { -n } else { n };
+        Some((TorusFit { center_m: c, axis, radius_m: major, tube_radius_m: minor, rms_m: rms }, n))
+    };
+    // The core circle lies inside an outer outline's circle or outside an inner one's: from
+    // each, the best end.
+    let (fit, n) = [-0.012, 0.0, 0.012]
+        .iter()
+        .filter_map(|dr| descend(radius_m + dr))
+        .filter(|(t, _)| t.rms_m.is_finite())
+        .min_by(|a, b| a.0.rms_m.total_cmp(&b.0.rms_m))?;
+    let tilt = n.dot(&n0).abs().min(1.0).acos();
+    let tube = TORUS_TUBE_RADIUS_M.contains(&fit.tube_radius_m) && fit.radius_m > fit.tube_radius_m;
+    (tube && fit.rms_m <= TORUS_HUBER_M && tilt <= TORUS_MAX_TILT_RAD).then_some(fit)
+}
+
+#[cfg(test)]
+mod torus_tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The seen surface of a wheel's tube from a camera above and in front of it, with noise.
+    fn seen_tube(centre: Vector3<f64>, axis: Vector3<f64>, major: f64, minor: f64, seed: u64) -> Vec<Vector3<f64>> {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let n = axis.normalize();
+        let e0 = any_perpendicular(&n);
+        let e1 = n.cross(&e0);
+        let mut out = Vec::new();
+        for i in 0..180 {
+            for k in 0..24 {
+                let u = i as f64 / 180.0 * TAU;
+                let v = k as f64 / 24.0 * TAU;
+                let radial = u.cos() * e0 + u.sin() * e1;
+                let surface_normal = v.cos() * radial + v.sin() * n;
+                let p = centre + major * radial + minor * surface_normal;
+                // The camera at the origin sees the side of the tube that faces it.
+                if surface_normal.dot(&(-p)) > 0.0 {
+                    let noise = Vector3::new(rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>());
+                    out.push(p + (noise - Vector3::repeat(0.5)) * 0.003);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_tube_seen_from_above_has_its_centre_on_the_axis() {
+        // A valve 1 m ahead and 0.6 m below the camera, its axis pointing back at the camera
+        // level: seen 30 degrees from above.
+        let centre = Vector3::new(0.05, 0.6, 1.0);
+        let axis = Vector3::new(0.0, 0.0, -1.0);
+        let points = seen_tube(centre, axis, 0.12, 0.013, 3);
+        let off_axis = |c: &Vector3<f64>| {
+            let d = c - centre;
+            (d - axis * d.dot(&axis)).norm()
+        };
+        // A circle through the seen surface sits off the axis (what the torus fit corrects)...
+        let circle = fit_circle_3d(&points, &PlaneChoice::Own, CircleMethod::Hyper).expect("circle");
+        assert!(off_axis(&circle.center_m) > 0.004, "the circle is {:.1} mm off", off_axis(&circle.center_m) * 1e3);
+        // ... the torus does not.
+        let torus = fit_torus_about_axis(&points, circle.center_m, circle.normal, circle.radius_m).expect("torus");
+        assert!(off_axis(&torus.center_m) < 0.001, "the torus is {:.1} mm off", off_axis(&torus.center_m) * 1e3);
+        assert!((torus.radius_m - 0.12).abs() < 0.002 && (torus.tube_radius_m - 0.013).abs() < 0.002, "{torus:?}");
+    }
+
+    #[test]
+    fn a_flat_ring_is_no_tube() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let points: Vec<Vector3<f64>> = (0..2000)
+            .map(|_| {
+                let (u, r) = (rng.random::<f64>() * TAU, 0.1 + 0.04 * rng.random::<f64>());
+                Vector3::new(r * u.cos(), r * u.sin(), 1.0 + 0.0005 * rng.random::<f64>())
+            })
+            .collect();
+        let fit = fit_torus_about_axis(&points, Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.0), 0.12);
+        assert!(fit.is_none(), "{fit:?}");
+    }
+}

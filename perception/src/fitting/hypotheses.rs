@@ -25,8 +25,8 @@ use nalgebra::Vector3;
 use super::chains::EdgeChain;
 use super::circle2d::CircleMethod;
 use super::geometry::{
-    Circle3Fit, DEFAULT_LM_MAX_ITERATIONS, GivenPlane, LineFit, PlaneChoice, PlaneSource, angle_between_lines,
-    fit_circle_3d_with, fit_line_3d,
+    Circle3Fit, DEFAULT_LM_MAX_ITERATIONS, GivenPlane, LineFit, PlaneChoice, PlaneSource, TorusFit,
+    angle_between_lines, fit_circle_3d_with, fit_line_3d, fit_torus_about_axis,
 };
 use super::{FitError, check_point, check_positive, unit_direction};
 
@@ -584,7 +584,10 @@ pub fn fit_joint_models(
 
     let circles = merge_circles(&ctx, chains, circles);
     let lines = merge_lines(&ctx, chains, lines);
-    let mut hypotheses: Vec<JointHypothesis> = circles.iter().map(|c| circle_hypothesis(&ctx, c)).collect();
+    let rims: Vec<Option<Rim>> = circles.iter().map(|c| rim_centre(&ctx, &c.fit)).collect();
+    let rims = best_rims(&circles, &rims);
+    let mut hypotheses: Vec<JointHypothesis> =
+        circles.iter().zip(rims).map(|(c, rim)| circle_hypothesis(&ctx, c, rim)).collect();
     hypotheses.extend(line_hypotheses(&ctx, &lines));
     if hypotheses.is_empty() {
         return Ok(no_model(NoModelReason::NoBoundaryLine, rejections));
@@ -746,39 +749,86 @@ const RIM_CENTRE_BAND_M: f64 = 0.025;
 const RIM_CENTRE_SECTORS: usize = 32;
 
 /// The rim's centre from the segment's points about the fitted circle, when they go nearly
-/// all round it. An outline's points sit where the view grazes the rim's tube, higher on one
-/// side than the other when seen from above, which moves a circle fitted to them by several
-/// millimetres (and a wheel turned about a wrong centre falls short of its goal); the rim's
-/// seen surface all round has its centre where the wheel's is. The radius stays the edge's.
-fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Vector3<f64>> {
+/// all round it, and the axis when a tube fits them. An outline's points sit where the view
+/// grazes the rim's tube, higher on one side than the other when seen from above, which moves
+/// a circle fitted to them by several millimetres (and a wheel turned about a wrong centre
+/// falls short of its goal). The seen surface all round is no better as a ring: it is the
+/// tube's near, upper side everywhere (8 mm off on the tasks layout's valve). A torus fitted
+/// to it has its centre and axis where the wheel's are; where the points are no tube, the
+/// ring's centre stands in and the outline's axis stays. The radius stays the edge's.
+fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Rim> {
     let points = ctx.segment.points_m.as_deref()?;
     let [e0, e1] = fit.in_plane_axes;
-    let mut centre = fit.center_m;
+    let (mut centre, mut tube) = (fit.center_m, None);
     // Twice: the band follows the centre it moved.
     for _ in 0..2 {
         let mut sectors = [false; RIM_CENTRE_SECTORS];
-        let band: Vec<nalgebra::Vector2<f64>> = points
-            .iter()
-            .filter_map(|p| {
-                let (x, y) = on_ring(fit, &centre, p, RIM_CENTRE_BAND_M)?;
+        let (mut band, mut surface) = (Vec::new(), Vec::new());
+        for p in points {
+            if let Some((x, y)) = on_ring(fit, &centre, p, RIM_CENTRE_BAND_M) {
                 sectors[angle_bin(y.atan2(x), RIM_CENTRE_SECTORS)] = true;
-                Some(nalgebra::Vector2::new(x, y))
-            })
-            .collect();
+                band.push(nalgebra::Vector2::new(x, y));
+                surface.push(*p);
+            }
+        }
         if sectors.iter().filter(|s| **s).count() * 4 < RIM_CENTRE_SECTORS * 3 {
             return None;
         }
-        let ring = super::circle2d::fit_circle(&band, ctx.params.circle_method, ctx.params.lm_max_iterations).ok()?;
-        centre += ring.center_m.x * e0 + ring.center_m.y * e1;
+        (centre, tube) = match fit_torus_about_axis(&surface, centre, fit.normal, fit.radius_m) {
+            Some(torus) => (torus.center_m, Some(torus)),
+            None => {
+                let ring =
+                    super::circle2d::fit_circle(&band, ctx.params.circle_method, ctx.params.lm_max_iterations).ok()?;
+                (centre + ring.center_m.x * e0 + ring.center_m.y * e1, None)
+            }
+        };
     }
     // A large move means the band held something else (a hub, a face): keep the edge's.
-    ((centre - fit.center_m).norm() <= 0.2 * fit.radius_m).then_some(centre)
+    ((centre - fit.center_m).norm() <= 0.2 * fit.radius_m).then_some(Rim { centre, tube })
 }
 
-fn circle_hypothesis(ctx: &Context, c: &CircleCandidate) -> JointHypothesis {
+/// Where [`rim_centre`] put a circle's axis: the centre, and the tube when one fitted.
+#[derive(Debug, Clone, Copy)]
+struct Rim {
+    centre: Vector3<f64>,
+    tube: Option<TorusFit>,
+}
+
+/// Circles of one wheel from different outlines (outer, inner, a spoke's end) fit tubes of
+/// differing quality: a circle whose band held more spoke than rim settled on a tube 2.9 mm
+/// RMS and 13 mm off (the wheel turned 0.90 of its goal about it) where the rim's own fitted
+/// to 1.1 mm. Each circle takes the best-fitting tube that lies about its own axis.
+fn best_rims(circles: &[CircleCandidate], rims: &[Option<Rim>]) -> Vec<Option<Rim>> {
+    circles
+        .iter()
+        .zip(rims)
+        .map(|(c, own)| {
+            let own = (*own)?;
+            let near = |t: &TorusFit| {
+                (t.center_m - own.centre).norm() <= 0.25 * c.fit.radius_m
+                    && angle_between_lines(&t.axis, &c.fit.normal) <= SAME_RIM_MAX_TILT_RAD
+            };
+            let best =
+                rims.iter().flatten().filter_map(|r| r.tube).filter(near).min_by(|a, b| a.rms_m.total_cmp(&b.rms_m));
+            Some(best.map_or(own, |t| Rim { centre: t.center_m, tube: Some(t) }))
+        })
+        .collect()
+}
+
+/// Two circles' tubes belong to one rim when their axes are this close (and their centres
+/// within a quarter of the radius).
+const SAME_RIM_MAX_TILT_RAD: f64 = 0.2;
+
+fn circle_hypothesis(ctx: &Context, c: &CircleCandidate, rim: Option<Rim>) -> JointHypothesis {
     let mut refined = c.fit;
-    if let Some(centre) = rim_centre(ctx, &c.fit) {
+    if let Some(Rim { centre, tube }) = rim {
         refined.center_m = centre;
+        if let Some(n) = tube.map(|t| t.axis) {
+            let e0 = refined.in_plane_axes[0];
+            let e0 = (e0 - n * e0.dot(&n)).normalize();
+            refined.normal = n;
+            refined.in_plane_axes = [e0, n.cross(&e0)];
+        }
     }
     let fit = &refined;
     let grasp_angle = rim_grasp_angle(ctx, fit);

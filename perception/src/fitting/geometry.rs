@@ -401,7 +401,7 @@ pub fn fit_line_3d(points: &[Vector3<f64>]) -> Result<LineFit, FitError> {
     })
 }
 
-/// A torus about a given axis direction: a rim's tube.
+/// A torus fitted to a rim's tube.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorusFit {
     /// The centre of the tube's core circle.
@@ -429,10 +429,10 @@ const TORUS_MAX_TILT_RAD: f64 = 0.35;
 /// (three coordinates), the axis's tilt (two angles), the core radius and the tube radius.
 /// What a camera sees of a tube lies on one side of its core circle (the near and upper
 /// side, from above), so a circle fitted to those points, or to the tube's outlines, sits off
-/// the wheel's axis by a good part of the tube radius; the tube's surface itself has the
-/// axis where the wheel's is, and its direction. None when it does not converge to a tube within
+/// the wheel's axis by a good part of the tube radius; the tube's surface itself has its
+/// axis where the wheel's is. None when it does not converge to a tube whose axis is within
 /// [`TORUS_MAX_TILT_RAD`] of `normal`.
-pub fn fit_torus_about_axis(
+pub fn fit_rim_torus(
     points: &[Vector3<f64>],
     center_m: Vector3<f64>,
     normal: Vector3<f64>,
@@ -442,8 +442,8 @@ pub fn fit_torus_about_axis(
         return None;
     }
     let n0 = normal.normalize();
-    // Gauss-Newton from a core radius: the fit and the weighted RMS where it ends.
-    let descend = |core_m: f64| -> Option<(TorusFit, Vector3<f64>)> {
+    // Gauss-Newton from a core radius to where it ends (its RMS is the fit's).
+    let descend = |core_m: f64| -> Option<TorusFit> {
         let (mut c, mut n) = (center_m - 0.01 * n0, n0);
         let mut e0 = any_perpendicular(&n);
         let mut e1 = n.cross(&e0);
@@ -502,17 +502,17 @@ pub fn fit_torus_about_axis(
             }
         }
         let axis = if n.dot(&n0) < 0.0 { -n } else { n };
-        Some((TorusFit { center_m: c, axis, radius_m: major, tube_radius_m: minor, rms_m: rms }, n))
+        Some(TorusFit { center_m: c, axis, radius_m: major, tube_radius_m: minor, rms_m: rms })
     };
     // The core circle lies inside an outer outline's circle or outside an inner one's: from
     // each, the best end.
-    let (fit, n) = [-0.012, 0.0, 0.012]
+    let fit = [-0.012, 0.0, 0.012]
         .iter()
         .filter_map(|dr| descend(radius_m + dr))
-        .filter(|(t, _)| t.rms_m.is_finite())
-        .min_by(|a, b| a.0.rms_m.total_cmp(&b.0.rms_m))?;
-    let tilt = n.dot(&n0).abs().min(1.0).acos();
+        .filter(|t| t.rms_m.is_finite())
+        .min_by(|a, b| a.rms_m.total_cmp(&b.rms_m))?;
     let tube = TORUS_TUBE_RADIUS_M.contains(&fit.tube_radius_m) && fit.radius_m > fit.tube_radius_m;
+    let tilt = angle_between_lines(&fit.axis, &n0);
     (tube && fit.rms_m <= TORUS_HUBER_M && tilt <= TORUS_MAX_TILT_RAD).then_some(fit)
 }
 
@@ -560,7 +560,7 @@ mod torus_tests {
         let circle = fit_circle_3d(&points, &PlaneChoice::Own, CircleMethod::Hyper).expect("circle");
         assert!(off_axis(&circle.center_m) > 0.004, "the circle is {:.1} mm off", off_axis(&circle.center_m) * 1e3);
         // ... the torus does not.
-        let torus = fit_torus_about_axis(&points, circle.center_m, circle.normal, circle.radius_m).expect("torus");
+        let torus = fit_rim_torus(&points, circle.center_m, circle.normal, circle.radius_m).expect("torus");
         assert!(off_axis(&torus.center_m) < 0.001, "the torus is {:.1} mm off", off_axis(&torus.center_m) * 1e3);
         assert!((torus.radius_m - 0.12).abs() < 0.002 && (torus.tube_radius_m - 0.013).abs() < 0.002, "{torus:?}");
     }
@@ -574,7 +574,7 @@ mod torus_tests {
                 Vector3::new(r * u.cos(), r * u.sin(), 1.0 + 0.0005 * rng.random::<f64>())
             })
             .collect();
-        let fit = fit_torus_about_axis(&points, Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.0), 0.12);
+        let fit = fit_rim_torus(&points, Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.0), 0.12);
         assert!(fit.is_none(), "{fit:?}");
     }
 }

@@ -26,7 +26,7 @@ use super::chains::EdgeChain;
 use super::circle2d::CircleMethod;
 use super::geometry::{
     Circle3Fit, DEFAULT_LM_MAX_ITERATIONS, GivenPlane, LineFit, PlaneChoice, PlaneSource, TorusFit,
-    angle_between_lines, fit_circle_3d_with, fit_line_3d, fit_torus_about_axis,
+    angle_between_lines, fit_circle_3d_with, fit_line_3d, fit_rim_torus,
 };
 use super::{FitError, check_point, check_positive, unit_direction};
 
@@ -774,7 +774,7 @@ fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Rim> {
         if sectors.iter().filter(|s| **s).count() * 4 < RIM_CENTRE_SECTORS * 3 {
             return None;
         }
-        (centre, tube) = match fit_torus_about_axis(&surface, centre, fit.normal, fit.radius_m) {
+        (centre, tube) = match fit_rim_torus(&surface, centre, fit.normal, fit.radius_m) {
             Some(torus) => (torus.center_m, Some(torus)),
             None => {
                 let ring =

@@ -714,7 +714,10 @@ impl Tracker {
                 }
             }
         };
-        let camera_from_segment = result.target_from_source;
+        // Renormalised: the prediction composes the pose with the last motion every frame,
+        // and a quaternion's norm error grows geometrically under that.
+        let mut camera_from_segment = result.target_from_source;
+        camera_from_segment.rotation.renormalize();
         let mut quality = match &window {
             Some(w) => self.window_quality(&camera_from_segment, w),
             None => Quality {
@@ -792,6 +795,9 @@ impl Tracker {
             }
             _ => None,
         };
+        if let Some(v) = &mut self.velocity {
+            v.rotation.renormalize();
+        }
         self.camera_from_segment = camera_from_segment;
         self.base_from_camera = base_from_camera.copied();
         self.failed_in_a_row = 0;

@@ -343,12 +343,19 @@ fn one_blank_frame_degrades_then_recovers() {
     }
 }
 
+/// The constant-velocity prediction composes each pose with the last motion: unless the
+/// poses are renormalised, the quaternion's norm error doubles every frame or so, and after
+/// about 25 frames the joint estimator rejects the poses as not rotations.
 #[test]
-fn hold_prediction_also_tracks() {
+fn constant_velocity_prediction_tracks_with_unit_rotations() {
     let seq = lever_sequence();
-    let params = TrackerParams { prediction: Prediction::Hold, ..TrackerParams::default() };
-    let run = track(cpu(), seq, 20, params, Normals::Roi);
-    assert_accurate(&run, "lever, hold prediction", 0.002, 0.5);
+    let params = TrackerParams { prediction: Prediction::ConstantVelocity, ..TrackerParams::default() };
+    let run = track(cpu(), seq, 30, params, Normals::Roi);
+    assert_accurate(&run, "lever, constant-velocity prediction", 0.002, 0.5);
+    for u in &run.updates {
+        let norm = u.camera_from_segment.rotation.as_ref().norm();
+        assert!((norm - 1.0).abs() < 1e-12, "frame {}: rotation quaternion norm {norm}", u.sequence);
+    }
 }
 
 #[test]

@@ -7,7 +7,7 @@
 //! `cargo bench -p surrogate-perception --bench tracking`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use surrogate_compute::{Cloud, DepthImage, Engine, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, DepthImage, Engine, Intrinsics, Kernels};
 use surrogate_perception::tracking::{TrackState, Tracker, TrackerParams};
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
 
@@ -27,8 +27,8 @@ struct Case {
     dq_per_frame: f64,
 }
 
-/// Frames of `mechanism` moving, and the model: its moving parts in frame 0.
-fn render(k: &dyn Kernels, case: &Case) -> (Vec<Point3>, Vec<Cloud>) {
+/// Frames of `mechanism` moving, and the segment: its moving parts' pixels in frame 0.
+fn render(k: &dyn Kernels, case: &Case) -> (Vec<u32>, Vec<Cloud>) {
     let mut scene = Scene::default_busy_box();
     let renderer = Renderer::new(VirtualKinect::default_pr2());
     let moving: Vec<u16> = scene
@@ -45,12 +45,10 @@ fn render(k: &dyn Kernels, case: &Case) -> (Vec<Point3>, Vec<Cloud>) {
         let cloud =
             k.unproject(&DepthImage { width: f.width, height: f.height, depth_m: f.depth_m }, &K).expect("unproject");
         if i == 0 {
-            model = cloud
-                .points
-                .iter()
-                .zip(&f.labels)
-                .filter(|(p, l)| moving.contains(l) && p.iter().all(|c| c.is_finite()))
-                .map(|(p, _)| *p)
+            model = (0..cloud.points.len() as u32)
+                .filter(|&j| {
+                    moving.contains(&f.labels[j as usize]) && cloud.points[j as usize].iter().all(|c| c.is_finite())
+                })
                 .collect();
         }
         clouds.push(cloud);
@@ -70,10 +68,12 @@ fn bench_tracking(c: &mut Criterion) {
     group.sample_size(30);
     for case in &cases {
         let (model, clouds) = render(k, case);
-        let model_points = Tracker::new(&model, params).expect("tracker").model_points().len();
+        // As the service builds it: from the organised first frame.
+        let new_tracker = || Tracker::from_organized(k, &clouds[0], &model, params).expect("tracker");
+        let model_points = new_tracker().model_points().len();
         eprintln!("{}: segment {} points, model {} points", case.name, model.len(), model_points);
         let label = format!("{}_{}_segment_points_{}_model_points", case.name, model.len(), model_points);
-        let mut tracker = Tracker::new(&model, params).expect("tracker");
+        let mut tracker = new_tracker();
         // Ping-pong through the frames so consecutive updates are always neighbours.
         let order: Vec<usize> = (0..FRAMES).chain((1..FRAMES - 1).rev()).collect();
         let mut i = 0usize;

@@ -10,7 +10,7 @@
 //! `cargo run --release -p surrogate-perception --example tracking_rate -- [--frames 300]
 //!  [--mechanism drawer|lever|...] [--speed PER_S] [--normals roi|full] [--prediction hold|velocity]
 //!  [--backend cpu|gpu] [--association window|nn|projective] [--iterations 30] [--leaf 0]
-//!  [--max-points 2000] [--coarse 1000] [--tangential 0.2] [--window 3] [--huber 0.003]
+//!  [--max-points 2000] [--coarse 1000] [--tangential 0.2] [--window 3] [--huber 0.003] [--smoothing 2]
 //!  [--layout SEED] [--noise on|off] [--normal-window 3] [--normal-dist 0.03]`
 //!
 //! `TRACKING_VERBOSE=1` prints per-frame figures on stderr, with the axis of the rotation
@@ -21,6 +21,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Point3 as NPoint3, Vector3};
 use surrogate_compute::normals::NormalParams;
 use surrogate_compute::{BackendChoice, DepthImage, Engine, Intrinsics, Kernels, Point3};
+use surrogate_perception::surface_smoothing::SurfaceSmoothing;
 use surrogate_perception::tracking::{Prediction, TrackAssociation, TrackState, Tracker, TrackerParams};
 use surrogate_sim::{JointKind, NoiseModel, Renderer, Scene, VirtualKinect};
 
@@ -52,6 +53,8 @@ struct Args {
     noise: bool,
     normals: NormalParams,
     coarse: usize,
+    /// Surface smoothing radius, pixels (0: off).
+    smoothing_radius_px: u32,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -72,6 +75,7 @@ fn parse_args() -> Result<Args, String> {
         huber_m: TrackerParams::default().huber_m,
         layout: None,
         coarse: TrackerParams::default().coarse_model_points,
+        smoothing_radius_px: TrackerParams::default().surface_smoothing.radius_px,
         noise: true,
         normals: NormalParams::default(),
     };
@@ -103,6 +107,7 @@ fn parse_args() -> Result<Args, String> {
             "--normal-window" => a.normals.window_radius_px = value()?.parse().map_err(|e| format!("{e}"))?,
             "--normal-dist" => a.normals.max_distance_m = value()?.parse().map_err(|e| format!("{e}"))?,
             "--coarse" => a.coarse = value()?.parse().map_err(|e| format!("--coarse: {e}"))?,
+            "--smoothing" => a.smoothing_radius_px = value()?.parse().map_err(|e| format!("--smoothing: {e}"))?,
             "--noise" => a.noise = value()? != "off",
             "--layout" => a.layout = Some(value()?.parse().map_err(|e| format!("--layout: {e}"))?),
             "--leaf" => a.leaf_m = value()?.parse().map_err(|e| format!("--leaf: {e}"))?,
@@ -163,6 +168,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut depths_mm = Vec::with_capacity(args.frames);
     let mut truths = Vec::with_capacity(args.frames);
     let mut model: Vec<Point3> = Vec::new();
+    let mut model_indices: Vec<u32> = Vec::new();
+    let mut first_cloud = None;
     for i in 0..args.frames {
         let t_s = i as f64 / FRAME_RATE_HZ;
         scene.set_joint(&args.mechanism, joint_value(t_s, lower, upper, speed_per_s))?;
@@ -171,13 +178,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             f.depth_m.iter().map(|&d| if d.is_finite() && d > 0.0 { (d * 1000.0).round() as u16 } else { 0 }).collect();
         if i == 0 {
             let cloud = k.unproject(&DepthImage::from_millimetres(f.width, f.height, &mm), &K)?;
-            model = cloud
-                .points
-                .iter()
-                .zip(&f.labels)
-                .filter(|(p, l)| moving.contains(l) && p.iter().all(|c| c.is_finite()))
-                .map(|(p, _)| *p)
+            model_indices = (0..cloud.points.len() as u32)
+                .filter(|&j| {
+                    moving.contains(&f.labels[j as usize]) && cloud.points[j as usize].iter().all(|c| c.is_finite())
+                })
                 .collect();
+            model = model_indices.iter().map(|&j| cloud.points[j as usize]).collect();
+            first_cloud = Some(cloud);
         }
         let base_from_moving = f
             .truth
@@ -218,13 +225,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         refine_point_to_point_iterations: args.refine,
         max_model_points: args.max_points,
         coarse_model_points: args.coarse,
+        surface_smoothing: SurfaceSmoothing { radius_px: args.smoothing_radius_px, ..SurfaceSmoothing::default() },
         tangential_weight: args.tangential_weight,
         window_radius_px: args.window_radius_px,
         huber_m: args.huber_m,
         normals: args.normals,
         ..TrackerParams::default()
     };
-    let mut tracker = Tracker::new(&model, params)?;
+    // As the service builds it: from the organised first frame.
+    let mut tracker = Tracker::from_organized(k, first_cloud.as_ref().ok_or("no frames")?, &model_indices, params)?;
     let mut c = Vector3::zeros();
     for p in tracker.model_points() {
         c += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);

@@ -14,5 +14,6 @@
 pub mod articulation;
 pub mod fitting;
 pub mod segmentation;
+pub mod surface_smoothing;
 pub mod tracking;
 mod window_normals;

@@ -18,6 +18,10 @@
 //! runs on the CPU (rayon) for both backends, since the compute kernels have no such
 //! objective; the per-frame normals run on the backend given.
 //!
+//! Before registration, flat surfaces of the model and of the live footprint are projected
+//! onto their local planes ([`crate::surface_smoothing`]): the sensor's depth terraces would
+//! otherwise lock together and slide a flat part along its own plane as it moves.
+//!
 //! Every frame is checked before its pose is believed: overlap (fitness), tightness of the
 //! fit (inlier ratio, inlier RMSE) and a plausible step from the last accepted pose. A frame
 //! that fails is reported `Degraded` with the last accepted pose held; more than
@@ -34,6 +38,9 @@ use surrogate_compute::normals::{NAN3, NormalParams};
 use surrogate_compute::types::{is_finite, validate_points};
 use surrogate_compute::voxel::{centroids_by, validate_leaf, voxel_of};
 use surrogate_compute::{Cloud, ComputeError, Intrinsics, Kernels, Point3};
+
+use crate::surface_smoothing::{SurfaceSmoothing, project_onto_local_planes};
+use crate::window_normals::{PixelBox, normals_in_box};
 
 /// Neighbours of the model's k-nearest-neighbour normals: about a 4 mm radius at the
 /// Kinect's 2 mm pixel pitch, local enough for the lever's 20 mm knob.
@@ -163,6 +170,11 @@ pub struct TrackerParams {
     /// Margin around the predicted image footprint of the model in which
     /// [`Tracker::update_with_roi_normals`] computes normals, pixels.
     pub roi_margin_px: u32,
+    /// Flat surfaces of the model ([`Tracker::from_organized`]) and of each live frame
+    /// ([`Tracker::update_with_roi_normals`]) are projected onto their local planes first,
+    /// so that ICP does not lock the sensor's depth terraces together (see
+    /// [`crate::surface_smoothing`]); `radius_px` 0 registers the points as measured.
+    pub surface_smoothing: SurfaceSmoothing,
 }
 
 impl Default for TrackerParams {
@@ -202,6 +214,7 @@ impl Default for TrackerParams {
             grace_frames: 3,
             normals: NormalParams::default(),
             roi_margin_px: 24,
+            surface_smoothing: SurfaceSmoothing::default(),
         }
     }
 }
@@ -282,6 +295,7 @@ impl TrackerParams {
             return Err(TrackingError::invalid("roi_margin_px", format!("{} exceeds 1000", self.roi_margin_px)));
         }
         self.normals.validate()?;
+        self.surface_smoothing.validate().map_err(|(field, reason)| TrackingError::invalid(field, reason))?;
         Ok(())
     }
 }
@@ -364,11 +378,17 @@ pub struct Tracker {
     /// Full-frame normals buffer of `update_with_roi_normals`, NaN outside `roi_written`.
     roi_normals: Vec<Point3>,
     roi_written: Option<PixelRect>,
+    /// The live frame with its flat surfaces projected around the footprint
+    /// (`update_with_roi_normals` with surface smoothing); reused from frame to frame.
+    roi_cloud: Cloud,
 }
 
 impl Tracker {
     /// A tracker for the segment `model_points`, given in the first frame's camera frame
     /// (all-NaN points, e.g. pixels without depth, are skipped). The first pose is identity.
+    /// The points are registered as given: pair this with [`Tracker::update`] and frames
+    /// prepared alike; [`Tracker::from_organized`] smooths the model as
+    /// [`Tracker::update_with_roi_normals`] smooths the live frames.
     pub fn new(model_points: &[Point3], params: TrackerParams) -> Result<Self, TrackingError> {
         params.validate()?;
         if model_points.is_empty() {
@@ -424,7 +444,59 @@ impl Tracker {
             lost_reason: None,
             roi_normals: Vec::new(),
             roi_written: None,
+            roi_cloud: Cloud { width: 0, height: 0, points: Vec::new() },
         })
+    }
+
+    /// A tracker for the segment made of `indices` of the organised `cloud` (the first
+    /// frame, camera frame), whose flat surfaces are first projected onto their local planes
+    /// as [`TrackerParams::surface_smoothing`] says, the live frames' are in
+    /// [`Tracker::update_with_roi_normals`]. Normals for that are computed on `k`.
+    pub fn from_organized(
+        k: &dyn Kernels,
+        cloud: &Cloud,
+        indices: &[u32],
+        params: TrackerParams,
+    ) -> Result<Self, TrackingError> {
+        params.validate()?;
+        cloud.validate("cloud")?;
+        if !cloud.is_organized() {
+            return Err(TrackingError::invalid("cloud", "must be organised (one point per pixel)"));
+        }
+        if let Some(&i) = indices.iter().find(|&&i| i as usize >= cloud.points.len()) {
+            return Err(TrackingError::invalid(
+                "indices",
+                format!("index {i} is outside the {}-point cloud", cloud.points.len()),
+            ));
+        }
+        let s = &params.surface_smoothing;
+        if s.radius_px == 0 || indices.is_empty() {
+            let points: Vec<Point3> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
+            return Self::new(&points, params);
+        }
+        let w = cloud.width;
+        let (mut u0, mut v0, mut u1, mut v1) = (u32::MAX, u32::MAX, 0, 0);
+        for &i in indices {
+            let (u, v) = (i % w, i / w);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+        let segment = PixelBox { u0, v0, width: u1 + 1 - u0, height: v1 + 1 - v0 };
+        // Normals a neighbourhood beyond the segment, so that its border pixels are judged
+        // like the live frame's.
+        let g = s.radius_px;
+        let (gu0, gv0) = (u0.saturating_sub(g), v0.saturating_sub(g));
+        let grown = PixelBox {
+            u0: gu0,
+            v0: gv0,
+            width: (u1 + 1 + g).min(w) - gu0,
+            height: ((v1 + 1 + g).min(cloud.height) - gv0).max(2.min(cloud.height - gv0)),
+        };
+        let mut normals = vec![NAN3; cloud.points.len()];
+        normals_in_box(k, cloud, grown, &params.normals, &mut normals)?;
+        let mut projected = vec![NAN3; cloud.points.len()];
+        project_onto_local_planes(cloud, &normals, segment, s, &mut projected);
+        let points: Vec<Point3> = indices.iter().map(|&i| projected[i as usize]).collect();
+        Self::new(&points, params)
     }
 
     pub fn state(&self) -> TrackState {
@@ -523,7 +595,9 @@ impl Tracker {
 
     /// One live frame with normals computed only around the predicted footprint of the
     /// model (window normals are pixel-local, so they equal the full-frame ones there);
-    /// a fraction of the cost of full-frame normals when only tracking needs them.
+    /// a fraction of the cost of full-frame normals when only tracking needs them. The
+    /// footprint's flat surfaces are then projected onto their local planes
+    /// ([`TrackerParams::surface_smoothing`]), as [`Tracker::from_organized`] does the model's.
     pub fn update_with_roi_normals(
         &mut self,
         k: &dyn Kernels,
@@ -547,12 +621,28 @@ impl Tracker {
             }
         }
         let filled = roi.map(|r| -> Result<PixelRect, TrackingError> {
-            let b = crate::window_normals::PixelBox { u0: r.u0, v0: r.v0, width: r.width, height: r.height };
-            crate::window_normals::normals_in_box(k, target, b, &self.params.normals, &mut normals)?;
+            let b = PixelBox { u0: r.u0, v0: r.v0, width: r.width, height: r.height };
+            normals_in_box(k, target, b, &self.params.normals, &mut normals)?;
             Ok(r)
         });
         let result = match filled {
             Some(Err(e)) => Err(e),
+            Some(Ok(r)) if self.params.surface_smoothing.radius_px > 0 => {
+                self.roi_written = Some(r);
+                // The whole frame as measured (other associations read all of it), the
+                // footprint projected.
+                let mut smoothed =
+                    std::mem::replace(&mut self.roi_cloud, Cloud { width: 0, height: 0, points: Vec::new() });
+                smoothed.width = target.width;
+                smoothed.height = target.height;
+                smoothed.points.clear();
+                smoothed.points.extend_from_slice(&target.points);
+                let b = PixelBox { u0: r.u0, v0: r.v0, width: r.width, height: r.height };
+                project_onto_local_planes(target, &normals, b, &self.params.surface_smoothing, &mut smoothed.points);
+                let result = self.update(k, &smoothed, &normals, intrinsics, base_from_camera);
+                self.roi_cloud = smoothed;
+                result
+            }
             Some(Ok(r)) => {
                 self.roi_written = Some(r);
                 self.update(k, target, &normals, intrinsics, base_from_camera)
@@ -565,7 +655,8 @@ impl Tracker {
 
     /// One live frame: an organised cloud in the camera optical frame with one normal per
     /// point (NaN where unknown, e.g. from `normals_organized`), the intrinsics it was
-    /// unprojected with, and optionally the camera's pose in the robot base.
+    /// unprojected with, and optionally the camera's pose in the robot base. The cloud is
+    /// registered as given (no surface smoothing).
     pub fn update(
         &mut self,
         k: &dyn Kernels,

@@ -484,15 +484,24 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
             Some((Unit::new_normalize(v), p))
         }
     };
-    let (model, first_base) = {
+    let (cloud, indices, first_base) = {
         let s = lock(&session);
-        let indices = segment_indices(&s, req.use_selection, req.selection_id)?;
-        let model: Vec<Point3> =
-            indices.iter().map(|&i| s.cloud.points[i as usize]).filter(|p| p.iter().all(|c| c.is_finite())).collect();
-        (model, s.frame.base_from_camera)
+        let indices: Vec<u32> = segment_indices(&s, req.use_selection, req.selection_id)?
+            .into_iter()
+            .filter(|&i| s.cloud.points[i as usize].iter().all(|c| c.is_finite()))
+            .collect();
+        (Arc::clone(&s.cloud), indices, s.frame.base_from_camera)
     };
-    let tracker = Tracker::new(&model, TrackerParams::default())
-        .map_err(|e| ServiceError::invalid(e.field().unwrap_or("selection_id"), e.to_string()))?;
+    // From the organised frame, so that the model's flat surfaces are smoothed as the live
+    // frames' are (the normals for that run on the engine).
+    let (tracker, model) = api
+        .blocking(move |engine| {
+            let tracker = Tracker::from_organized(&engine, &cloud, &indices, TrackerParams::default())
+                .map_err(|e| ServiceError::invalid(e.field().unwrap_or("selection_id"), e.to_string()))?;
+            let model: Vec<Point3> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
+            Ok((tracker, model))
+        })
+        .await?;
     // The joint is estimated from the pose of a frame at the segment's centroid. The tracked
     // pose's own origin is the first camera's, about a metre from the part, where each 0.5 deg
     // of rotation error moves it 9 mm: position noise that the estimator's 2 mm per-axis model

@@ -533,6 +533,10 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
             let Payload::Rgbd { intrinsics, depth, .. } = &frame.payload else { continue };
             let (intrinsics, depth, base) = (*intrinsics, depth.clone(), frame.base_from_camera.or(first_base));
             let Some(mut t) = tracker.take() else { return };
+            let time_s = frame.timestamp.seconds as f64 + frame.timestamp.nanos as f64 * 1e-9;
+            let mut poses = std::mem::take(&mut samples);
+            // The estimate too runs off the async workers: over a track of a hundred poses
+            // it takes several milliseconds a frame.
             let result = api
                 .blocking(move |engine| {
                     let cloud = engine.unproject(&depth, &intrinsics)?;
@@ -541,10 +545,27 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
                     let u = t
                         .update_with_roi_normals(&engine, &cloud, &intrinsics, base.as_ref())
                         .map_err(|e| ServiceError::invalid(e.field().unwrap_or("frame"), e.to_string()))?;
-                    Ok((t, u, engine.active_kind().to_string()))
+                    if u.state == TState::Tracking && poses.last().is_none_or(|last| time_s > last.time_s) {
+                        let base_from_segment = u.base_from_segment.unwrap_or(u.camera_from_segment);
+                        poses.push(PoseSample { time_s, base_from_part: base_from_segment * segment_from_centroid });
+                        // Bounded work per frame over any track length: past the cap every
+                        // other sample goes, so the poses keep spanning the whole motion (the
+                        // travelled angle is what separates the joint types) at half the density.
+                        if poses.len() >= 2 * MAX_JOINT_SAMPLES {
+                            let last = poses.len() - 1;
+                            poses = poses
+                                .iter()
+                                .enumerate()
+                                .filter(|(i, _)| i % 2 == 0 || *i == last)
+                                .map(|(_, s)| *s)
+                                .collect();
+                        }
+                    }
+                    let estimate = articulation::estimate_joint(&poses, &ArticulationParams::default());
+                    Ok((t, poses, u, estimate, engine.active_kind().to_string()))
                 })
                 .await;
-            let (t, u, backend) = match result {
+            let (t, poses, u, estimate, backend) = match result {
                 Ok(r) => r,
                 Err(status) => {
                     let _ = tx.send(Err(status)).await;
@@ -552,21 +573,8 @@ pub async fn track_segment(api: &PerceptionApi, req: TrackSegmentRequest) -> Res
                 }
             };
             tracker = Some(t);
-            let time_s = frame.timestamp.seconds as f64 + frame.timestamp.nanos as f64 * 1e-9;
-            if u.state == TState::Tracking && samples.last().is_none_or(|last| time_s > last.time_s) {
-                let base_from_segment = u.base_from_segment.unwrap_or(u.camera_from_segment);
-                samples.push(PoseSample { time_s, base_from_part: base_from_segment * segment_from_centroid });
-                // Bounded work per frame over any track length: past the cap every other
-                // sample goes, so the poses keep spanning the whole motion (the travelled
-                // angle is what separates the joint types) at half the density.
-                if samples.len() >= 2 * MAX_JOINT_SAMPLES {
-                    let last = samples.len() - 1;
-                    let kept: Vec<PoseSample> =
-                        samples.iter().enumerate().filter(|(i, _)| i % 2 == 0 || *i == last).map(|(_, s)| *s).collect();
-                    samples = kept;
-                }
-            }
-            let joint = Some(match articulation::estimate_joint(&samples, &ArticulationParams::default()) {
+            samples = poses;
+            let joint = Some(match estimate {
                 Ok(e) => encode_estimate(&e, supervisor),
                 // Too few poses so far, and the like: say so, class unknown.
                 Err(e) => JointEstimate {

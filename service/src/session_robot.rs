@@ -55,6 +55,12 @@ const GRASP_DISTANCE_PENALTY_PER_M: f64 = 4.0;
 const PLANNING_TIME_S: f64 = 4.0;
 const APPROACH_VELOCITY_SCALE: f64 = 1.0;
 const MOTION_VELOCITY_SCALE: f64 = 0.5;
+/// The motion with the part moves the tool at most this fast on average: about 3 mm a frame
+/// at 15 Hz, which the tracker follows (it loses a part moving 20 mm a frame).
+const MAX_MOTION_TOOL_SPEED_M_PER_S: f64 = 0.05;
+/// How long the part is still tracked after the motion, while the hand holds it there.
+const TRACK_AFTER_MOTION: std::time::Duration = std::time::Duration::from_millis(400);
+
 /// After the motion the gripper opens and backs off this far along its approach axis.
 const RETREAT_M: f64 = 0.10;
 /// Progress reaches the world model (and its journal) at most this often.
@@ -209,6 +215,14 @@ fn pbv(v: NVector3<f64>) -> pb::Vector3 {
 /// A pose from the planner (well formed by construction; absent or invalid: identity).
 fn isometry(t: Option<&pb::Transform>) -> Isometry3<f64> {
     t.and_then(|t| decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
+}
+
+/// The tool path's length over the trajectory's duration; 0 without either.
+fn mean_tool_speed_m_per_s(r: &pb::PreviewResponse) -> f64 {
+    let duration_s = r.trajectory.as_ref().map_or(0.0, |t| t.duration_s);
+    let points: Vec<NVector3<f64>> = r.tool_path.iter().map(|t| isometry(Some(t)).translation.vector).collect();
+    let length_m: f64 = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    if duration_s > 0.0 { length_m / duration_s } else { 0.0 }
 }
 
 fn planned(plan_id: u64, t: Option<&pb::PlannedTrajectory>) -> Planned {
@@ -660,7 +674,7 @@ impl SessionApi {
         let tool = isometry(grasp.base_from_tool.as_ref());
         let grasp_point = tool.translation.vector;
         let held = self.simulated_contact(&NPoint3::from(grasp_point));
-        let req = pb::PreviewRequest {
+        let mut req = pb::PreviewRequest {
             grasp_positions: approach.end_positions.clone(),
             plan_id: approach.plan_id,
             grasp_point: Some(pbv(grasp_point)),
@@ -669,7 +683,19 @@ impl SessionApi {
             velocity_scale: MOTION_VELOCITY_SCALE,
             mechanism: held,
         };
-        Ok(robot.client().preview(req).await.map_err(status_to_error)?.into_inner())
+        let mut r = robot.client().preview(req.clone()).await.map_err(status_to_error)?.into_inner();
+        // Slow enough for the tracker to follow the part (the joint from the motion is the
+        // robot's check on the axis): the joint-space scale gave a lift of 8 cm in 0.5 s,
+        // 20 mm a frame at its peak at 15 Hz, and the track was lost or had 4 poses.
+        for _ in 0..2 {
+            let speed = mean_tool_speed_m_per_s(&r);
+            if !speed.is_finite() || speed <= 1.1 * MAX_MOTION_TOOL_SPEED_M_PER_S {
+                break;
+            }
+            req.velocity_scale = (req.velocity_scale * MAX_MOTION_TOOL_SPEED_M_PER_S / speed).max(0.02);
+            r = robot.client().preview(req.clone()).await.map_err(status_to_error)?.into_inner();
+        }
+        Ok(r)
     }
 
     /// The approach (planned now unless it is for this grasp already), the affordance motion
@@ -868,6 +894,11 @@ impl SessionApi {
         // Watch the part move: the joint from the motion is the robot's own check on the axis.
         let tracking = self.track_while_moving();
         let moved = self.run_stage("motion", motion, done_s, total_s).await;
+        if moved.is_ok() && tracking.is_some() {
+            // The hand still holds the part at its end pose: a few more frames of it there (a
+            // 0.5 s lift at 15 Hz is only 7 frames, and the track had 3-7 poses without these).
+            tokio::time::sleep(TRACK_AFTER_MOTION).await;
+        }
         let estimate = match tracking {
             Some(t) => {
                 t.stop.notify_one();

@@ -405,6 +405,22 @@ fn invalid_input_names_the_field() {
     let bad = TrackerParams { huber_m: 0.0, ..TrackerParams::default() };
     assert_eq!(field(Tracker::new(&seq.model, bad)), Some("huber_m"));
 
+    let first = &seq.frames[0].cloud;
+    let outside = first.points.len() as u32;
+    assert_eq!(field(Tracker::from_organized(cpu(), first, &[0, outside], TrackerParams::default())), Some("indices"));
+    let flat = Cloud::unorganized(first.points.clone());
+    assert_eq!(
+        field(Tracker::from_organized(cpu(), &flat, &seq.model_indices, TrackerParams::default())),
+        Some("cloud")
+    );
+    let bad = TrackerParams {
+        surface_smoothing: SurfaceSmoothing { radius_px: 9, ..SurfaceSmoothing::default() },
+        ..TrackerParams::default()
+    };
+    assert_eq!(
+        field(Tracker::from_organized(cpu(), first, &seq.model_indices, bad)),
+        Some("surface_smoothing.radius_px")
+    );
     let mut tracker = seq.tracker(TrackerParams::default());
     let f = &seq.frames[0];
     let short = vec![[0.0f32, 0.0, 1.0]; f.cloud.points.len() - 1];

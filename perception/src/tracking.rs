@@ -470,27 +470,14 @@ impl Tracker {
             ));
         }
         let s = &params.surface_smoothing;
-        if s.radius_px == 0 || indices.is_empty() {
+        let segment = PixelBox::around(indices.iter().copied(), cloud.width);
+        let Some(segment) = segment.filter(|_| s.radius_px > 0) else {
             let points: Vec<Point3> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
             return Self::new(&points, params);
-        }
-        let w = cloud.width;
-        let (mut u0, mut v0, mut u1, mut v1) = (u32::MAX, u32::MAX, 0, 0);
-        for &i in indices {
-            let (u, v) = (i % w, i / w);
-            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-        }
-        let segment = PixelBox { u0, v0, width: u1 + 1 - u0, height: v1 + 1 - v0 };
+        };
         // Normals a neighbourhood beyond the segment, so that its border pixels are judged
         // like the live frame's.
-        let g = s.radius_px;
-        let (gu0, gv0) = (u0.saturating_sub(g), v0.saturating_sub(g));
-        let grown = PixelBox {
-            u0: gu0,
-            v0: gv0,
-            width: (u1 + 1 + g).min(w) - gu0,
-            height: ((v1 + 1 + g).min(cloud.height) - gv0).max(2.min(cloud.height - gv0)),
-        };
+        let grown = segment.grown(s.radius_px, cloud.width, cloud.height);
         let mut normals = vec![NAN3; cloud.points.len()];
         normals_in_box(k, cloud, grown, &params.normals, &mut normals)?;
         let mut projected = vec![NAN3; cloud.points.len()];
@@ -620,32 +607,32 @@ impl Tracker {
                 normals[row + old.u0 as usize..row + (old.u0 + old.width) as usize].fill(NAN3);
             }
         }
-        let filled = roi.map(|r| -> Result<PixelRect, TrackingError> {
+        let filled = roi.map(|r| -> Result<(PixelRect, PixelBox), TrackingError> {
             let b = PixelBox { u0: r.u0, v0: r.v0, width: r.width, height: r.height };
             normals_in_box(k, target, b, &self.params.normals, &mut normals)?;
-            Ok(r)
+            Ok((r, b))
         });
         let result = match filled {
             Some(Err(e)) => Err(e),
-            Some(Ok(r)) if self.params.surface_smoothing.radius_px > 0 => {
+            Some(Ok((r, b))) => {
                 self.roi_written = Some(r);
-                // The whole frame as measured (other associations read all of it), the
-                // footprint projected.
-                let mut smoothed =
-                    std::mem::replace(&mut self.roi_cloud, Cloud { width: 0, height: 0, points: Vec::new() });
-                smoothed.width = target.width;
-                smoothed.height = target.height;
-                smoothed.points.clear();
-                smoothed.points.extend_from_slice(&target.points);
-                let b = PixelBox { u0: r.u0, v0: r.v0, width: r.width, height: r.height };
-                project_onto_local_planes(target, &normals, b, &self.params.surface_smoothing, &mut smoothed.points);
-                let result = self.update(k, &smoothed, &normals, intrinsics, base_from_camera);
-                self.roi_cloud = smoothed;
-                result
-            }
-            Some(Ok(r)) => {
-                self.roi_written = Some(r);
-                self.update(k, target, &normals, intrinsics, base_from_camera)
+                if self.params.surface_smoothing.radius_px > 0 {
+                    // The whole frame as measured (other associations read all of it), the
+                    // footprint projected.
+                    let mut smoothed =
+                        std::mem::replace(&mut self.roi_cloud, Cloud { width: 0, height: 0, points: Vec::new() });
+                    smoothed.width = target.width;
+                    smoothed.height = target.height;
+                    smoothed.points.clear();
+                    smoothed.points.extend_from_slice(&target.points);
+                    let smoothing = &self.params.surface_smoothing;
+                    project_onto_local_planes(target, &normals, b, smoothing, &mut smoothed.points);
+                    let result = self.update(k, &smoothed, &normals, intrinsics, base_from_camera);
+                    self.roi_cloud = smoothed;
+                    result
+                } else {
+                    self.update(k, target, &normals, intrinsics, base_from_camera)
+                }
             }
             None => self.update(k, target, &normals, intrinsics, base_from_camera),
         };

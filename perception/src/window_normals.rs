@@ -13,6 +13,30 @@ pub(crate) struct PixelBox {
     pub height: u32,
 }
 
+impl PixelBox {
+    /// The bounding box of the pixels `indices` of a frame `width` pixels wide; `None`
+    /// when there are none.
+    pub fn around(indices: impl IntoIterator<Item = u32>, width: u32) -> Option<Self> {
+        let (mut u0, mut v0, mut u1, mut v1) = (u32::MAX, u32::MAX, 0u32, 0u32);
+        for i in indices {
+            let (u, v) = (i % width, i / width);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+        (u0 != u32::MAX).then(|| PixelBox { u0, v0, width: u1 - u0 + 1, height: v1 - v0 + 1 })
+    }
+
+    /// This box grown by `margin` pixels on every side, within a `width` x `height` frame.
+    pub fn grown(self, margin: u32, width: u32, height: u32) -> Self {
+        let (u0, v0) = (self.u0.saturating_sub(margin), self.v0.saturating_sub(margin));
+        PixelBox {
+            u0,
+            v0,
+            width: (self.u0 + self.width + margin).min(width) - u0,
+            height: (self.v0 + self.height + margin).min(height) - v0,
+        }
+    }
+}
+
 /// Writes the window normals of `cloud`'s pixels in `b` into `out` (one per pixel of the
 /// frame); nothing else in `out` changes. They are computed on a crop grown by the normal
 /// window, so the pixels on the box's border see the same neighbours as in the full frame and

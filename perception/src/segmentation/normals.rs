@@ -21,16 +21,10 @@ pub fn normals_for_selection(
     selection.check_cloud(cloud)?;
     let w = cloud.width;
     let mut out = vec![NAN3; cloud.len()];
-    let mask = selection.mask();
-    let (mut u0, mut v0, mut u1, mut v1) = (u32::MAX, u32::MAX, 0u32, 0u32);
-    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-        let (u, v) = (i as u32 % w, i as u32 / w);
-        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-    }
-    if u0 == u32::MAX {
+    let selected = selection.mask().iter().enumerate().filter(|(_, m)| **m).map(|(i, _)| i as u32);
+    let Some(b) = PixelBox::around(selected, w) else {
         return Ok(out);
-    }
-    let b = PixelBox { u0, v0, width: u1 - u0 + 1, height: v1 - v0 + 1 };
+    };
     normals_in_box(k, cloud, b, params, &mut out)?;
     Ok(out)
 }

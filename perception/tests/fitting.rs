@@ -382,10 +382,12 @@ fn flap_hinge_axis_within_five_degrees() {
 
 /// The busy box's flaps: the hinge shows no edge, only the free edge and the sides do. The
 /// segment's far side from the free edge is then the hinge, and ranks first (the farther of
-/// the two edges from the camera); the free edge stays on offer as the other hypothesis.
+/// the two edges from the camera) when it runs across the line of sight; the free edge stays
+/// on offer as the other hypothesis. A hinge that runs along the line of sight (as it lies
+/// in the flap's plane) is offered too, below the sides (`along_sight_hinge_factor`).
 #[test]
 fn a_flap_hinge_without_an_edge_is_the_far_side_of_the_segment() {
-    let mut tilted = 0;
+    let (mut tilted, mut along_sight) = (0, 0);
     for seed in 0..40 {
         let flap = flap_with(42_000 + seed, true, FlapHinge::FarSideUnseen);
         // A flap facing the camera squarely has its two long edges at one range: nothing tells
@@ -400,8 +402,24 @@ fn a_flap_hinge_without_an_edge_is_the_far_side_of_the_segment() {
         }
         tilted += 1;
         let result = fit_joint_models(&flap.chains, &flap.segment, &ModelFitParams::default()).expect("fit");
-        let best = result.best().expect("a hypothesis");
-        assert_eq!(best.evidence.kind, EvidenceKind::HingeOppositeEdge, "seed {seed}: {}", best.description);
+        let sight = c.normalize();
+        let normal = flap.segment.plane_normal.normalize();
+        let sight_in_plane = sight - normal * sight.dot(&normal);
+        let along = sight_in_plane.norm() >= 0.5
+            && angle_between_lines(&flap.hinge_direction, &sight_in_plane) < 45_f64.to_radians();
+        let best = if along {
+            along_sight += 1;
+            let on_offer = result.hypotheses.iter().find(|h| {
+                h.evidence.kind == EvidenceKind::HingeOppositeEdge
+                    && matches!(h.kind, JointKind::Revolute { axis_direction, .. }
+                        if angle_between_lines(&axis_direction, &flap.hinge_direction) <= 5_f64.to_radians())
+            });
+            on_offer.expect("the far side from the free edge on offer")
+        } else {
+            let best = result.best().expect("a hypothesis");
+            assert_eq!(best.evidence.kind, EvidenceKind::HingeOppositeEdge, "seed {seed}: {}", best.description);
+            best
+        };
         let JointKind::Revolute { axis_point_m, axis_direction } = best.kind else { panic!("revolute expected") };
         assert!(angle_between_lines(&axis_direction, &flap.hinge_direction) <= 5_f64.to_radians(), "seed {seed}");
         let off = |p: &Vector3<f64>| {
@@ -433,7 +451,8 @@ fn a_flap_hinge_without_an_edge_is_the_far_side_of_the_segment() {
         assert!(score < best.score);
         assert!((off(&free) - 0.16).abs() < 0.015, "seed {seed}: free edge {:.3} m from the hinge", off(&free));
     }
-    assert!(tilted >= 10, "only {tilted} tilted flaps");
+    println!("{tilted} tilted flaps, {along_sight} of them hinged along the line of sight");
+    assert!(tilted - along_sight >= 10, "only {} tilted flaps hinged across the line of sight", tilted - along_sight);
 }
 
 /// A lid opened flush with the wall behind it: the segment takes in the wall's top beyond
@@ -558,6 +577,7 @@ fn wheel_segment(spec: &ArcSpec) -> SegmentInfo {
         diameter_m: 2.0 * spec.radius_m,
         plane_normal_std_rad: 0.5_f64.to_radians(),
         points_m: None,
+        up_in_camera: None,
     }
 }
 
@@ -946,4 +966,133 @@ fn a_leaning_short_rim_outline_is_fitted_in_the_wheel_plane_and_grasped_nearest_
     let nearest = truth.center_m - Vector3::y() * 0.12;
     let miss = (best.grasp_point_m - nearest).norm();
     assert!(miss < 0.02, "grasp {:.3} m from the rim's nearest point", miss);
+}
+
+// ---------------------------------------------------------------- lids whose edges do not tell the hinge
+
+/// The camera's view of the world: pitched down by 40 degrees, so that up is (0, -cos, -sin)
+/// in its frame and (1, 0, 0) and the forward direction are level.
+fn pitched_camera_up() -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+    let pitch = 40_f64.to_radians();
+    let up = Vector3::new(0.0, -pitch.cos(), -pitch.sin());
+    let forward = Vector3::new(0.0, -pitch.sin(), pitch.cos());
+    (up, Vector3::x(), forward)
+}
+
+/// A square lid 0.2 m a side about 1 m in front of the pitched camera, tilted `tilt_rad` from
+/// level about `hinge` (a level direction), its whole outline drawn as edges with no gaps at
+/// the corners, so that it links into one chain.
+fn square_lid(seed: u64, hinge: Vector3<f64>, tilt_rad: f64) -> (Vec<EdgeChain>, SegmentInfo) {
+    let (up, _, _) = pitched_camera_up();
+    let camera = PinholeCamera::default();
+    let mut rng = synthetic::rng(seed);
+    let center = Vector3::new(0.1, 0.25, 1.0);
+    let hinge = hinge.normalize();
+    let normal = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(hinge), tilt_rad) * up;
+    let across = normal.cross(&hinge).normalize();
+    let half = 0.1;
+    let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0)]
+        .map(|(a, b)| center + half * a * hinge + half * b * across);
+    let mut edges = Vec::new();
+    for w in corners.windows(2) {
+        edges.extend(synthetic::line_edge_pixels(&camera, w[0], w[1], 0.0005, &mut rng));
+    }
+    let mut seen = std::collections::HashSet::new();
+    edges.retain(|e| seen.insert((e.u, e.v)));
+    let chains = link_edge_chains(&edges, camera.width, camera.height, &LinkParams::default()).expect("link");
+    let points = synthetic::rectangle_points(center, hinge, across, [half, half], 0.008, 0.0005, &mut rng);
+    let segment = SegmentInfo::from_points(points).expect("segment");
+    (chains, segment)
+}
+
+fn best_hinge_direction(result: &ModelFitResult) -> Vector3<f64> {
+    result
+        .hypotheses
+        .iter()
+        .find_map(|h| match h.kind {
+            JointKind::Revolute { axis_direction, .. } => Some(axis_direction),
+            JointKind::Prismatic { .. } => None,
+        })
+        .expect("a revolute hypothesis")
+}
+
+/// A lid's outline walked round as one chain is straight on each side: its sides are found
+/// as lines (before chains were cut at corners, the chain was neither a circle nor a line,
+/// and a lid outlined this way got no model).
+#[test]
+fn a_lid_outline_walked_as_one_chain_gives_its_sides() {
+    let (_, level_x, level_forward) = pitched_camera_up();
+    let (chains, segment) = square_lid(70, level_x, 0.0);
+    assert_eq!(chains.len(), 1, "the outline should link into one chain");
+    let result = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
+    assert!(result.no_model.is_none(), "{:?}", result.no_model);
+    for side in [level_x, level_forward] {
+        let found = result.hypotheses.iter().any(|h| {
+            h.evidence.kind == EvidenceKind::HingeLine
+                && matches!(h.kind, JointKind::Revolute { axis_direction, .. }
+                    if angle_between_lines(&axis_direction, &side) <= 2_f64.to_radians())
+        });
+        assert!(found, "no hinge along {side:?}");
+    }
+}
+
+/// A lid opened part way is tilted about its hinge: with gravity known, the hinge runs along
+/// the lid's level line. Here the hinge runs along the line of sight, which without gravity
+/// ranks below the other pair of edges (`along_sight_hinge_factor`).
+#[test]
+fn a_lid_tilted_from_level_is_hinged_along_its_level_line() {
+    let (up, level_x, level_forward) = pitched_camera_up();
+    for seed in 0..10 {
+        let (chains, segment) = square_lid(80 + seed, level_forward, 20_f64.to_radians());
+        let params = ModelFitParams::default();
+        let without = fit_joint_models(&chains, &segment, &params).expect("fit");
+        assert!(
+            angle_between_lines(&best_hinge_direction(&without), &level_forward) > 45_f64.to_radians(),
+            "seed {seed}: without gravity the prior should pick the edges across the line of sight"
+        );
+        let segment = SegmentInfo { up_in_camera: Some(up), ..segment };
+        let with = fit_joint_models(&chains, &segment, &params).expect("fit");
+        let error = angle_between_lines(&best_hinge_direction(&with), &level_forward);
+        assert!(error <= 5_f64.to_radians(), "seed {seed}: hinge {:.1} deg off the level line", error.to_degrees());
+    }
+    // Level (closed) lids have no level line to go by: nothing changes.
+    let (chains, segment) = square_lid(90, level_x, 0.0);
+    let without = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
+    let segment = SegmentInfo { up_in_camera: Some(up), ..segment };
+    let with = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
+    assert_eq!(with.hypotheses, without.hypotheses);
+}
+
+/// A part seen edge-on is a strip of points along its near edge: a plane through the camera
+/// fits them as well as their own, whose normal the noise across the strip decides (60
+/// degrees off on one busy-box lid, taken for a lever bar). No model.
+#[test]
+fn a_sliver_seen_edge_on_gets_no_model() {
+    let camera = PinholeCamera::default();
+    let mut rng = synthetic::rng(95);
+    let (start, end) = (Vector3::new(-0.12, 0.1, 1.0), Vector3::new(0.12, 0.1, 1.0));
+    let ray: Vector3<f64> = ((start + end) * 0.5).normalize();
+    let mut points = Vec::new();
+    for k in 0..3 {
+        let depth_offset = ray * (0.003 * k as f64);
+        points.extend(synthetic::line_points(start + depth_offset, end + depth_offset, 60, 0.0015, &mut rng));
+    }
+    let edges = synthetic::line_edge_pixels(&camera, start, end, 0.001, &mut rng);
+    let chains = link_edge_chains(&edges, camera.width, camera.height, &LinkParams::default()).expect("link");
+    let mut segment = SegmentInfo::from_points(points).expect("segment");
+    let ratio = segment.edge_on_rms_ratio().expect("ratio");
+    assert!(ratio < 1.5, "edge-on ratio {ratio:.2}");
+    // Its own plane as the noise may have it: 60 degrees from the line of sight.
+    let along = (end - start).normalize();
+    let tilted = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(along), 60_f64.to_radians());
+    segment.plane_normal = tilted * -ray;
+    let result = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
+    assert_eq!(result.no_model, Some(NoModelReason::SeenEdgeOn), "{:?}", result.hypotheses.first());
+    // A bar 3 cm wide seen 45 degrees from face-on is no sliver.
+    let normal =
+        nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(along), 45_f64.to_radians()) * -ray;
+    let across = normal.cross(&along).normalize();
+    let bar = synthetic::rectangle_points((start + end) * 0.5, along, across, [0.12, 0.015], 0.004, 0.0015, &mut rng);
+    let ratio = SegmentInfo::from_points(bar).expect("bar").edge_on_rms_ratio().expect("ratio");
+    assert!(ratio > 3.0, "bar ratio {ratio:.2}");
 }

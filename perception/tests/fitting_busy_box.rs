@@ -35,6 +35,10 @@ struct Figures {
     lever_axis_deg: Vec<f64>,
     flap_axis_deg: Vec<f64>,
     hinge_no_model: usize,
+    /// Lids seen more than 75 degrees from face-on (a sliver, edge-on): how many, and how
+    /// many got no model rather than an axis.
+    flaps_edge_on: usize,
+    flaps_edge_on_no_model: usize,
     /// How far the hinge line lies from the true axis, for the cases whose direction is
     /// within 5 degrees.
     hinge_offset_mm: Vec<f64>,
@@ -93,6 +97,14 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 fig.skipped += 1;
                 continue;
             }
+            // How obliquely a lid is seen: the sensor returns a sliver of one seen edge-on.
+            let edge_on = m.kind == MechanismKind::BoxFlap && {
+                let camera_from_lid = camera_from_base * m.base_from_moving();
+                let lid_centre = camera_from_lid * nalgebra::Point3::new(0.0, 0.0, scene.params().box_flap.size_m[2]);
+                let lid_normal = camera_from_lid.rotation * Vector3::z();
+                angle_deg(&lid_normal, &lid_centre.coords) > 75.0
+            };
+            fig.flaps_edge_on += usize::from(edge_on);
             let rect = rough_rect(&truth, frame.width, frame.height, 1.5);
             let mut sel = Selection::for_cloud(&cloud);
             sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(intr), &cloud).expect("select");
@@ -103,7 +115,8 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 if wheel {
                     fig.wheel_no_model += 1
                 } else {
-                    fig.hinge_no_model += 1
+                    fig.hinge_no_model += 1;
+                    fig.flaps_edge_on_no_model += usize::from(edge_on);
                 }
                 continue;
             };
@@ -114,6 +127,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 edges: &edges,
                 segment: &best.indices,
                 diameter_m: Some(best.diameter_m),
+                up_in_camera: Some(camera_from_base.rotation * Vector3::z()),
             };
             let fit =
                 fit_segment(k, &input, &EdgeLiftParams::default(), &LinkParams::default(), &ModelFitParams::default())
@@ -126,11 +140,18 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 JointKind::Prismatic { .. } => None,
             });
             let Some((dir, point, radius)) = revolute else {
-                println!("{:?} layout {layout}: no revolute model ({} chains)", m.kind, fit.chains);
+                println!(
+                    "{:?} layout {layout}: no revolute model ({:?}, {} chains{})",
+                    m.kind,
+                    fit.result.no_model,
+                    fit.chains,
+                    if edge_on { ", seen edge-on" } else { "" }
+                );
                 if wheel {
                     fig.wheel_no_model += 1
                 } else {
-                    fig.hinge_no_model += 1
+                    fig.hinge_no_model += 1;
+                    fig.flaps_edge_on_no_model += usize::from(edge_on);
                 }
                 continue;
             };
@@ -160,8 +181,10 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 // wrong edge fails however well its direction agrees.
                 let offset_mm = off_axis_mm(point, &origin_cam.coords, &axis_cam);
                 println!(
-                    "{:?} layout {layout}: hinge axis {axis_err:.2} deg, {offset_mm:.0} mm from the true axis, {} chains",
-                    m.kind, fit.chains
+                    "{:?} layout {layout}: hinge axis {axis_err:.2} deg, {offset_mm:.0} mm from the true axis, {} chains{}",
+                    m.kind,
+                    fit.chains,
+                    if edge_on { ", seen edge-on" } else { "" }
                 );
                 fig.hinge_axis_deg.push(axis_err);
                 if axis_err <= 5.0 {
@@ -176,7 +199,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
         }
     }
     println!(
-        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm, median centre {:.1} mm off the axis; hinges n={} (no model {}) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}",
+        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm, median centre {:.1} mm off the axis; hinges n={} (no model {}, of them {} of {} lids seen edge-on) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}",
         k.info().kind,
         fig.wheel_axis_deg.len(),
         fig.wheel_no_model,
@@ -185,6 +208,8 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
         median(&fig.wheel_offset_mm),
         fig.hinge_axis_deg.len(),
         fig.hinge_no_model,
+        fig.flaps_edge_on_no_model,
+        fig.flaps_edge_on,
         median(&fig.hinge_axis_deg),
         median(&fig.lever_axis_deg),
         median(&fig.flap_axis_deg),
@@ -238,8 +263,8 @@ fn rough_rect(pixels: &[u32], width: u32, height: u32, factor: f64) -> PixelRect
 
 #[test]
 fn wheels_and_hinges_from_edges_cpu() {
-    let fig = run(cpu(), &(0..12).collect::<Vec<_>>());
-    assert!(fig.wheel_axis_deg.len() >= 16, "only {} wheel cases", fig.wheel_axis_deg.len());
+    let fig = run(cpu(), &(0..24).collect::<Vec<_>>());
+    assert!(fig.wheel_axis_deg.len() >= 32, "only {} wheel cases", fig.wheel_axis_deg.len());
     assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
     assert!(median(&fig.wheel_radius_mm) <= 5.0, "median wheel radius error {:.1} mm", median(&fig.wheel_radius_mm));
     // Not one of the figures, but a wheel turned about a centre off its axis falls
@@ -250,39 +275,43 @@ fn wheels_and_hinges_from_edges_cpu() {
         "median wheel centre {:.1} mm off the axis",
         median(&fig.wheel_offset_mm)
     );
-    assert!(fig.hinge_axis_deg.len() >= 16, "only {} hinge cases", fig.hinge_axis_deg.len());
+    assert!(fig.hinge_axis_deg.len() >= 32, "only {} hinge cases", fig.hinge_axis_deg.len());
     assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
-    // Each case, not only the median: a hinge 90 degrees off or none at all counts as a miss.
-    // 19 of 24 at the time of writing. The five misses are flaps opened 0.37-0.68 rad, about
-    // the camera's own depression: seen nearly edge-on, the lid is a sliver of 144-345 pixels
-    // (0.11-0.48 IoU with the lid). Four of them are seen 78-89 deg from face-on and get no
-    // model (`SeenEdgeOn`, or no straight boundary edge); the fifth, whose sliver's plane
-    // comes out at 62 deg, is taken for a lever bar, 90 deg off. (A lid opened 1.54 rad, one
-    // plane with the box's back wall, was a sixth until the edge where the two meet, across
-    // the segment, was taken as a hinge.)
+    // Each case, not only the median: every lever, and every lid seen within 75 degrees of
+    // face-on, within 5 degrees (39 of 39 at the time of writing; 34 of 39 before chains
+    // were cut at corners and broken edges joined, and a lid's sides ranked below its back).
+    let seen = fig.hinge_axis_deg.len() + fig.hinge_no_model - fig.flaps_edge_on;
     let within = fig.hinge_axis_deg.iter().filter(|&&e| e <= 5.0).count();
-    let cases = fig.hinge_axis_deg.len() + fig.hinge_no_model;
-    assert!(within * 4 >= cases * 3, "hinge axes within 5 deg in {within} of {cases} cases");
-    // A miss should be "no model", which the supervisor sees, rather than an axis that looks
-    // as good as a right one: one wrong axis at the time of writing (three before flaps seen
-    // edge-on got no model).
-    let wrong = fig.hinge_axis_deg.iter().filter(|&&e| e > 5.0).count();
-    assert!(wrong <= 1, "{wrong} hinge axes more than 5 deg off (of {cases} cases; {} no model)", fig.hinge_no_model);
+    assert_eq!(within, seen, "hinge axes within 5 deg in {within} of {seen} cases seen within 75 deg of face-on");
+    // A lid seen edge-on is a sliver along its free edge (0.11-0.48 IoU with the lid): its
+    // hinge, behind the sliver along the line of sight, is not seen. No model, which the
+    // supervisor sees, rather than an axis that looks as good as a right one: 9 of 9 at the
+    // time of writing (one had its sliver's plane 62 degrees off and was taken for a lever
+    // bar until a plane through the camera was tried against it).
+    assert!(fig.flaps_edge_on >= 4, "only {} lids seen edge-on", fig.flaps_edge_on);
+    assert_eq!(
+        fig.flaps_edge_on_no_model,
+        fig.flaps_edge_on,
+        "{} of {} lids seen edge-on got an axis",
+        fig.flaps_edge_on - fig.flaps_edge_on_no_model,
+        fig.flaps_edge_on
+    );
     // And on the hinge, not on the free edge (the busy box's flaps show no hinge edge: 208-236
-    // mm off before the segment's far side was offered). 72 mm at the time of writing: a lid
-    // opened near 90 degrees is one plane with the box's back wall, whose top 6-7 cm the
-    // segment takes in, and shows no edge where the two meet (two such lids that show one
-    // are 9-10 mm off, 64-74 before the far side moved onto that edge).
+    // mm off before the segment's far side was offered). 32 mm at the time of writing (72
+    // before edges were joined: a lid opened near 90 degrees is one plane with the box's back
+    // wall, whose top the segment takes in).
     let worst = fig.hinge_offset_mm.iter().copied().fold(0.0, f64::max);
-    assert!(worst <= 80.0, "a hinge line {worst:.0} mm from the true axis");
+    assert!(worst <= 40.0, "a hinge line {worst:.0} mm from the true axis");
 }
 
 #[test]
 fn wheels_and_hinges_from_edges_gpu() {
     let Some(k) = gpu() else { return };
-    let fig = run(k, &[2, 7]);
+    // Layout 8's lid is seen edge-on.
+    let fig = run(k, &[2, 7, 8]);
     assert!(!fig.wheel_axis_deg.is_empty() && !fig.hinge_axis_deg.is_empty());
+    assert_eq!((fig.flaps_edge_on, fig.flaps_edge_on_no_model), (1, 1));
     assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
     assert!(median(&fig.hinge_axis_deg) <= 5.0, "median hinge axis error {:.2} deg", median(&fig.hinge_axis_deg));
 }

@@ -359,6 +359,8 @@ pub async fn fit_joint_model(api: &PerceptionApi, req: FitJointModelRequest) -> 
             edges: &mask,
             segment: &indices,
             diameter_m: Some(diameter_m),
+            // The robot's base is level: its z is up.
+            up_in_camera: s.frame.base_from_camera.map(|b| b.rotation.inverse() * NVector3::z()),
         };
         let params = ModelFitParams { circle_method: method, ..ModelFitParams::default() };
         let fit = fitting::fit_segment(&engine, &input, &EdgeLiftParams::default(), &LinkParams::default(), &params)

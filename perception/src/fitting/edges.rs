@@ -138,6 +138,8 @@ pub struct SegmentEdgesInput<'a> {
     /// The thesis's selection diameter for the 50% filter: the segment's, not the rough
     /// rectangle's (which reaches the table). `None`: computed from the segment's points.
     pub diameter_m: Option<f64>,
+    /// [`SegmentInfo::up_in_camera`]: against gravity, camera frame, when the pose is known.
+    pub up_in_camera: Option<Vector3<f64>>,
 }
 
 /// What [`fit_segment`] returns: the hypotheses and what they came from.
@@ -193,6 +195,7 @@ pub fn fit_segment(
         diameter_m,
         plane_normal_std_rad: plane.normal_std_rad,
         points_m: Some(points),
+        up_in_camera: input.up_in_camera,
     };
     let result = fit_joint_models(&chains, &segment, model)?;
     let incidence_rad = segment.incidence_rad(plane.normal());

@@ -6,13 +6,18 @@
 //! the survivors the axis closest to the segment's plane normal is preferred through a score
 //! term. Chains that agree on one circle (a rim broken into pieces) are refitted together.
 //!
-//! Straight edges (flaps, levers, drawers): a long straight edge lying in the segment's plane
+//! Straight edges (flaps, levers, drawers) are a chain's straight runs (a lid's outline walked
+//! round as one chain is cut at its corners), collinear pieces joined (an edge broken where
+//! the sensor lost it). A long straight edge lying in the segment's plane
 //! along its boundary suggests a hinge there, or on the segment's far side from it (the edge
 //! seen is often the free edge: a hinge where lid and box meet in one colour shows none); the
 //! farther of the two from the camera ranks first, as for a flap opened towards the viewer.
 //! A straight edge across the segment with a minority of it beyond (a lid opened flush with
 //! the wall behind it, taken in with it) is a hinge too, and a far side near and parallel to
-//! such an edge moves onto it. A segment seen nearly edge-on gets no model.
+//! such an edge moves onto it. Where the edges leave the hinge open (a closed lid shows four),
+//! two priors rank it: a hinge across the line of sight over one along it, and, with gravity
+//! known, the level line of a panel tilted from level. A segment seen nearly edge-on, or a
+//! strip of points that a plane through the camera fits as well as its own, gets no model.
 //! Along an elongated segment a straight edge suggests a lever bar
 //! rotating about the segment normal at one end; any such edge also supports a drawer pull
 //! along the segment normal. A single frame cannot tell these apart, so all are offered, ranked,
@@ -20,7 +25,7 @@
 
 use std::f64::consts::{PI, TAU};
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use super::chains::EdgeChain;
 use super::circle2d::CircleMethod;
@@ -44,6 +49,9 @@ pub struct SegmentInfo {
     /// The segment's points, when available: they locate grasp points and test whether an edge
     /// runs along the segment's boundary. Without them the centroid and diameter stand in.
     pub points_m: Option<Vec<Vector3<f64>>>,
+    /// Unit vector against gravity, camera frame, when the camera's pose is known: a panel
+    /// tilted from level is hinged along its one level line (`off_level_hinge_factor`).
+    pub up_in_camera: Option<Vector3<f64>>,
 }
 
 impl SegmentInfo {
@@ -66,6 +74,7 @@ impl SegmentInfo {
             // direction alone; the PCA estimate is the honest figure either way.
             plane_normal_std_rad: plane.normal_std_rad,
             points_m: Some(points_m),
+            up_in_camera: None,
         })
     }
 
@@ -74,6 +83,24 @@ impl SegmentInfo {
     pub fn incidence_rad(&self, n: Vector3<f64>) -> f64 {
         let range = self.centroid_m.norm();
         if range > 0.0 { (n.dot(&self.centroid_m).abs() / range).min(1.0).acos() } else { 0.0 }
+    }
+
+    /// How much worse an edge-on plane fits the segment's points than its own plane: the RMS
+    /// distance from the plane through the camera and the points' principal line, over the
+    /// RMS from the segment's plane. Near 1, the points are a strip whose plane the data do
+    /// not fix (a sliver of a part seen edge-on: its own plane fitted to a line of points
+    /// with the sensor's noise across it can come out 60 degrees off). `None` without points,
+    /// or when the principal line runs through the camera.
+    pub fn edge_on_rms_ratio(&self) -> Option<f64> {
+        let points = self.points_m.as_deref().filter(|p| p.len() >= 3)?;
+        let line = super::geometry::fit_line_3d(points).ok()?;
+        let edge_on_normal = line.point_m.cross(&line.direction).try_normalize(1e-9)?;
+        let own_normal = self.plane_normal.try_normalize(1e-12)?;
+        let rms = |n: &Vector3<f64>, origin: &Vector3<f64>| {
+            (points.iter().map(|p| (p - origin).dot(n).powi(2)).sum::<f64>() / points.len() as f64).sqrt()
+        };
+        let own = rms(&own_normal, &self.plane_point_m);
+        Some(rms(&edge_on_normal, &Vector3::zeros()) / own.max(1e-6))
     }
 
     fn validate(&self) -> Result<Vector3<f64>, FitError> {
@@ -91,6 +118,9 @@ impl SegmentInfo {
             && let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite()))
         {
             return Err(FitError::invalid("segment.points_m", format!("segment.points_m[{i}] is not finite")));
+        }
+        if let Some(up) = self.up_in_camera {
+            unit_direction("segment.up_in_camera", up)?;
         }
         // Towards the camera at the origin, so that pulls and axes have a reproducible sign.
         Ok(if n.dot(&self.centroid_m) > 0.0 { -n } else { n })
@@ -165,6 +195,19 @@ pub struct ModelFitParams {
     /// the farther edge is the likelier hinge (a lid hinged at the back, a door hinged at the
     /// bottom). Applied when the two differ in range by more than `boundary_margin_m`.
     pub near_hinge_factor: f64,
+    /// Multiplier of a hinge within 45 degrees of the line of sight as it runs in the
+    /// segment's plane, when the segment is seen at least 30 degrees from face-on (nearer
+    /// face-on that direction is not defined): a flap's free edge swings towards the viewer
+    /// more often than sideways. It is the prior behind `near_hinge_factor`, for the pair of
+    /// edges that range does not order: a lid's sides, seen from in front, against its back
+    /// edge (a box off to one side has its sides at different ranges too).
+    pub along_sight_hinge_factor: f64,
+    /// Multiplier of a hinge more than 45 degrees from the segment's level line (the line in
+    /// its plane square to gravity), when `up_in_camera` is given and the segment's plane is
+    /// tilted from level by `min_hinge_tilt_rad` up to its complement: a lid or flap opened
+    /// part way is tilted about its hinge, and a panel on a vertical hinge stays vertical.
+    pub off_level_hinge_factor: f64,
+    pub min_hinge_tilt_rad: f64,
     pub lever_prior: f64,
     pub prismatic_prior: f64,
     /// Multiplier of a [`EvidenceKind::HingeAcross`] hypothesis: below a boundary edge's, since
@@ -178,6 +221,10 @@ pub struct ModelFitParams {
     /// No model for a segment whose plane normal is farther than this from the line of sight
     /// to its centroid (0 is face-on).
     pub max_incidence_rad: f64,
+    /// No model either when an edge-on plane fits the segment's points less than this many
+    /// times worse than its own ([`SegmentInfo::edge_on_rms_ratio`]): its own plane, and so
+    /// its incidence, is not known.
+    pub min_edge_on_rms_ratio: f64,
 }
 
 impl Default for ModelFitParams {
@@ -210,6 +257,14 @@ impl Default for ModelFitParams {
             hinge_prior: 0.9,
             opposite_edge_prior: 0.9,
             near_hinge_factor: 0.8,
+            // On the busy box: lids seen closed or nearly so had a side edge taken for the
+            // hinge, 90 degrees off, at 1.0 (3 of 24 layouts); at 0.8 the back edge ranked
+            // first by 0.03-0.12.
+            along_sight_hinge_factor: 0.7,
+            off_level_hinge_factor: 0.6,
+            // Above the tilt a level lid's plane comes out at (about 1 degree on the busy
+            // box), below the tasks' lid opened 0.1 rad.
+            min_hinge_tilt_rad: 4_f64.to_radians(),
             lever_prior: 0.9,
             prismatic_prior: 0.7,
             across_prior: 0.6,
@@ -221,13 +276,17 @@ impl Default for ModelFitParams {
             // On the busy box, every flap beyond this was fitted 90 degrees off or not at all
             // (78-89 degrees; segments 0.16-0.48 IoU), every part fitted well was within 62.
             max_incidence_rad: 75_f64.to_radians(),
+            // On the busy box: slivers of lids seen edge-on 1.00-1.05 (one of them had its
+            // plane 62 degrees off and was taken for a lever bar), lever bars 2.8-8.3, lids
+            // seen 28-77 degrees from face-on 9.5-26.
+            min_edge_on_rms_ratio: 2.0,
         }
     }
 }
 
 impl ModelFitParams {
     pub fn validate(&self) -> Result<(), FitError> {
-        let positive: [(&'static str, f64); 16] = [
+        let positive: [(&'static str, f64); 17] = [
             ("plane_tolerance_m", self.plane_tolerance_m),
             ("min_diameter_fraction", self.min_diameter_fraction),
             ("max_diameter_fraction", self.max_diameter_fraction),
@@ -241,6 +300,7 @@ impl ModelFitParams {
             ("boundary_margin_m", self.boundary_margin_m),
             ("min_boundary_distance_fraction", self.min_boundary_distance_fraction),
             ("lever_min_aspect", self.lever_min_aspect),
+            ("min_edge_on_rms_ratio", self.min_edge_on_rms_ratio),
             ("merge_angle_rad", self.merge_angle_rad),
             ("merge_distance_m", self.merge_distance_m),
             ("merge_radius_fraction", self.merge_radius_fraction),
@@ -252,6 +312,8 @@ impl ModelFitParams {
             ("hinge_prior", self.hinge_prior),
             ("opposite_edge_prior", self.opposite_edge_prior),
             ("near_hinge_factor", self.near_hinge_factor),
+            ("along_sight_hinge_factor", self.along_sight_hinge_factor),
+            ("off_level_hinge_factor", self.off_level_hinge_factor),
             ("lever_prior", self.lever_prior),
             ("prismatic_prior", self.prismatic_prior),
             ("across_prior", self.across_prior),
@@ -267,6 +329,12 @@ impl ModelFitParams {
             return Err(FitError::invalid(
                 "max_incidence_rad",
                 format!("{} must lie in (0, pi/2] (pi/2 fits whatever the view)", self.max_incidence_rad),
+            ));
+        }
+        if !(self.min_hinge_tilt_rad.is_finite() && (0.0..0.25 * PI).contains(&self.min_hinge_tilt_rad)) {
+            return Err(FitError::invalid(
+                "min_hinge_tilt_rad",
+                format!("{} must lie in [0, pi/4)", self.min_hinge_tilt_rad),
             ));
         }
         if !(self.plane_tilt_tolerance_rad.is_finite() && (0.0..=0.5 * PI).contains(&self.plane_tilt_tolerance_rad)) {
@@ -430,6 +498,8 @@ struct CircleCandidate {
 
 struct LineCandidate {
     chains: Vec<usize>,
+    /// The points fitted: a whole chain, a straight run of one, or the union of merged ones.
+    points: Vec<Vector3<f64>>,
     fit: LineFit,
 }
 
@@ -477,15 +547,12 @@ impl Context<'_> {
         alignment * coverage * quality
     }
 
-    fn fit_line(&self, points: &[Vector3<f64>]) -> Result<LineFit, RejectReason> {
+    /// A straight edge in the segment's plane, of any length.
+    fn fit_line_piece(&self, points: &[Vector3<f64>]) -> Result<LineFit, RejectReason> {
         let p = self.params;
         let fit = fit_line_3d(points).map_err(RejectReason::LineFitFailed)?;
         if !fit.is_straight(p.line_max_rms_m) {
             return Err(RejectReason::NotStraight { rms_m: fit.rms_m, max_m: p.line_max_rms_m });
-        }
-        let min_m = p.min_line_length_fraction * self.segment.diameter_m;
-        if fit.length_m < min_m {
-            return Err(RejectReason::LineTooShort { length_m: fit.length_m, min_m });
         }
         let angle_rad = (fit.direction.dot(&self.normal).abs().min(1.0)).asin();
         let distance_m = (fit.point_m - self.segment.plane_point_m).dot(&self.normal).abs();
@@ -495,6 +562,38 @@ impl Context<'_> {
         Ok(fit)
     }
 
+    fn long_enough(&self, fit: &LineFit) -> Result<(), RejectReason> {
+        let min_m = self.params.min_line_length_fraction * self.segment.diameter_m;
+        if fit.length_m < min_m {
+            return Err(RejectReason::LineTooShort { length_m: fit.length_m, min_m });
+        }
+        Ok(())
+    }
+
+    /// The priors on where a hinge runs that no edge tells (`along_sight_hinge_factor`,
+    /// `off_level_hinge_factor`), for a hinge along `direction`.
+    fn hinge_direction_factor(&self, direction: &Vector3<f64>) -> f64 {
+        let p = self.params;
+        let direction = direction.normalize();
+        let sight = self.segment.centroid_m.try_normalize(1e-12).unwrap_or_else(Vector3::z);
+        // Its length is the sine of the incidence.
+        let in_plane = sight - self.normal * sight.dot(&self.normal);
+        let oblique = in_plane.norm() >= 30_f64.to_radians().sin();
+        let along_sight = direction.dot(&in_plane.normalize()).abs() > 45_f64.to_radians().cos();
+        let sight_factor = if oblique && along_sight { p.along_sight_hinge_factor } else { 1.0 };
+        let level_factor = match self.segment.up_in_camera.map(|up| up.normalize()) {
+            Some(up) => {
+                let tilt_rad = angle_between_lines(&up, &self.normal);
+                let tilted = tilt_rad >= p.min_hinge_tilt_rad && tilt_rad <= 0.5 * PI - p.min_hinge_tilt_rad;
+                let level = up.cross(&self.normal).normalize();
+                let off_level = direction.dot(&level).abs() < 45_f64.to_radians().cos();
+                if tilted && off_level { p.off_level_hinge_factor } else { 1.0 }
+            }
+            None => 1.0,
+        };
+        sight_factor * level_factor
+    }
+
     fn line_quality(&self, fit: &LineFit) -> f64 {
         let p = self.params;
         let length = (fit.length_m / (0.7 * self.segment.diameter_m)).min(1.0);
@@ -502,6 +601,88 @@ impl Context<'_> {
         let in_plane = 1.0 - fit.direction.dot(&self.normal).abs();
         length * straightness * in_plane
     }
+}
+
+/// A chain point farther than this from the chord of its run splits the run there.
+const CORNER_SPLIT_M: f64 = 0.008;
+
+/// The runs of `points` that keep within `tol_m` of their chords (Ramer-Douglas-Peucker
+/// splitting at the farthest point), in walking order; neighbouring runs share their corner
+/// point. A loop is first opened at the point farthest from its centroid (a corner of a
+/// rectangle, where a split belongs anyway) and closed again at its end.
+fn straight_runs(points: &[Vector3<f64>], closed: bool, tol_m: f64) -> Vec<Vec<Vector3<f64>>> {
+    if points.len() < 3 {
+        return vec![points.to_vec()];
+    }
+    let walk: Vec<Vector3<f64>> = if closed {
+        let centroid = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
+        let start = (0..points.len())
+            .max_by(|&a, &b| (points[a] - centroid).norm_squared().total_cmp(&(points[b] - centroid).norm_squared()))
+            .unwrap_or(0);
+        points[start..].iter().chain(&points[..=start]).copied().collect()
+    } else {
+        points.to_vec()
+    };
+    let mut runs = Vec::new();
+    let mut stack = vec![(0, walk.len() - 1)];
+    while let Some((a, b)) = stack.pop() {
+        let chord = walk[b] - walk[a];
+        let off_chord = |p: &Vector3<f64>| {
+            let d = p - walk[a];
+            match chord.try_normalize(1e-12) {
+                Some(u) => (d - u * d.dot(&u)).norm(),
+                None => d.norm(),
+            }
+        };
+        let farthest = (a + 1..b).map(|k| (k, off_chord(&walk[k]))).max_by(|x, y| x.1.total_cmp(&y.1));
+        match farthest {
+            Some((k, d)) if d > tol_m => {
+                // Second half pushed first, so runs come off the stack in walking order.
+                stack.push((k, b));
+                stack.push((a, k));
+            }
+            _ => runs.push(walk[a..=b].to_vec()),
+        }
+    }
+    runs
+}
+
+/// A run bowing more than this (and more than twice the scatter about the bow) is an arc.
+const MIN_BOW_M: f64 = 0.002;
+
+/// Whether a run is a piece of a curve rather than a noisy straight edge: the sagitta of the
+/// parabola fitted to its offsets from `fit` (along their main direction) against the
+/// scatter about that parabola. The straightness test alone passes a circle cut into runs
+/// of `CORNER_SPLIT_M` (an arc of that sagitta has a third of it as RMS).
+fn bowed(points: &[Vector3<f64>], fit: &LineFit) -> bool {
+    let offsets: Vec<(f64, Vector3<f64>)> = points
+        .iter()
+        .map(|p| {
+            let d = p - fit.point_m;
+            let t = d.dot(&fit.direction);
+            (t, d - fit.direction * t)
+        })
+        .collect();
+    let spread: Matrix3<f64> = offsets.iter().map(|(_, r)| r * r.transpose()).sum();
+    let eigen = SymmetricEigen::new(spread);
+    let k = (0..3).max_by(|&i, &j| eigen.eigenvalues[i].total_cmp(&eigen.eigenvalues[j])).unwrap_or(0);
+    let across: Vector3<f64> = eigen.eigenvectors.column(k).into_owned();
+    // y = a + b t + c t^2 by least squares.
+    let (mut normal, mut rhs) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+    for (t, r) in &offsets {
+        let basis = Vector3::new(1.0, *t, t * t);
+        normal += basis * basis.transpose();
+        rhs += basis * r.dot(&across);
+    }
+    let Some(coef) = normal.lu().solve(&rhs) else { return false };
+    let scatter = (offsets
+        .iter()
+        .map(|(t, r)| (r.dot(&across) - (coef[0] + coef[1] * t + coef[2] * t * t)).powi(2))
+        .sum::<f64>()
+        / offsets.len() as f64)
+        .sqrt();
+    let bow = coef[2].abs() * (0.5 * fit.length_m).powi(2);
+    bow > MIN_BOW_M.max(2.0 * scatter)
 }
 
 fn union_points(chains: &[EdgeChain], indices: &[usize]) -> Vec<Vector3<f64>> {
@@ -532,7 +713,9 @@ pub fn fit_joint_models(
     if chains.is_empty() {
         return Ok(no_model(NoModelReason::NoChains, Vec::new()));
     }
-    if segment.incidence_rad(normal) > params.max_incidence_rad {
+    if segment.incidence_rad(normal) > params.max_incidence_rad
+        || segment.edge_on_rms_ratio().is_some_and(|r| r < params.min_edge_on_rms_ratio)
+    {
         return Ok(no_model(NoModelReason::SeenEdgeOn, Vec::new()));
     }
     let given = GivenPlane {
@@ -561,16 +744,42 @@ pub fn fit_joint_models(
         }
         any_long = true;
         let circle = ctx.fit_circle(&chain.points_m);
-        let line = ctx.fit_line(&chain.points_m);
+        let line = ctx.fit_line_piece(&chain.points_m);
         let mut reasons = Vec::new();
         match circle {
             Ok(fit) => circles.push(CircleCandidate { chains: vec![i], score: ctx.circle_score(&fit), fit }),
             Err(r) => reasons.push(r),
         }
+        // Straight pieces: the whole chain, or, where it turns a corner of a rectangular part
+        // (a lid's outline walked round as one chain), its straight runs.
+        let mut pieces = Vec::new();
         match line {
-            Ok(fit) => lines.push(LineCandidate { chains: vec![i], fit }),
-            Err(r) => reasons.push(r),
+            Ok(fit) => pieces.push((chain.points_m.clone(), fit)),
+            Err(r) => {
+                if matches!(r, RejectReason::NotStraight { .. }) {
+                    for run in straight_runs(&chain.points_m, chain.closed, CORNER_SPLIT_M) {
+                        if run.len() >= params.min_chain_points
+                            && let Ok(fit) = ctx.fit_line_piece(&run)
+                            && !bowed(&run, &fit)
+                        {
+                            pieces.push((run, fit));
+                        }
+                    }
+                }
+                if pieces.is_empty() {
+                    reasons.push(r);
+                }
+            }
         }
+        // Too short alone, a piece may still be part of an edge broken into several (merged
+        // below); the chain is reported rejected when no piece is long enough by itself.
+        let longest = pieces.iter().map(|(_, fit)| *fit).max_by(|a, b| a.length_m.total_cmp(&b.length_m));
+        if let Some(fit) = longest
+            && let Err(r) = ctx.long_enough(&fit)
+        {
+            reasons.push(r);
+        }
+        lines.extend(pieces.into_iter().map(|(points, fit)| LineCandidate { chains: vec![i], points, fit }));
         if reasons.len() == 2 {
             rejections.push(Rejection { chain_index: i, reasons });
         }
@@ -578,12 +787,12 @@ pub fn fit_joint_models(
     if !any_long {
         return Ok(no_model(NoModelReason::AllChainsTooShort, rejections));
     }
-    if circles.is_empty() && lines.is_empty() {
+    if circles.is_empty() && lines.iter().all(|l| ctx.long_enough(&l.fit).is_err()) {
         return Ok(no_model(NoModelReason::AllRejected, rejections));
     }
 
     let circles = merge_circles(&ctx, chains, circles);
-    let lines = merge_lines(&ctx, chains, lines);
+    let lines = merge_lines(&ctx, lines);
     let rims: Vec<Option<Rim>> = circles.iter().map(|c| rim_centre(&ctx, &c.fit)).collect();
     let rims = best_rims(&circles, &rims);
     let mut hypotheses: Vec<JointHypothesis> =
@@ -657,8 +866,23 @@ fn merge_circles(ctx: &Context, chains: &[EdgeChain], mut circles: Vec<CircleCan
     out
 }
 
-/// Collinear lines (one edge broken into pieces) are refitted together when still straight.
-fn merge_lines(ctx: &Context, chains: &[EdgeChain], mut lines: Vec<LineCandidate>) -> Vec<LineCandidate> {
+/// Largest angle between a piece and the line it joins: the direction of a piece a few
+/// centimetres long wanders by several degrees where the sensor's depth steps along it (10
+/// degrees between two pieces of one lid edge on the busy box); the union's straightness
+/// decides.
+const MERGE_PIECE_ANGLE_RAD: f64 = 15.0 * PI / 180.0;
+/// Farthest a piece's centroid may lie from the line it joins, before the union is tried.
+const MERGE_PIECE_DISTANCE_M: f64 = 0.025;
+/// A union's RMS about its line may exceed the grown line's by this factor (or this floor's:
+/// a line much cleaner than the sensor's noise may still take in noisier pieces).
+const MERGE_RMS_GROWTH: f64 = 1.3;
+const MERGE_RMS_FLOOR_M: f64 = 0.001;
+
+/// Collinear pieces (one edge broken into several chains, or into straight runs of them)
+/// are joined, longest first: a piece joins the line grown so far when the union still fits
+/// one straight edge and keeps its direction within `merge_angle_rad`. Pieces too short by
+/// themselves that joined nothing are dropped.
+fn merge_lines(ctx: &Context, mut lines: Vec<LineCandidate>) -> Vec<LineCandidate> {
     let p = ctx.params;
     lines.sort_by(|a, b| b.fit.length_m.total_cmp(&a.fit.length_m).then(a.chains.cmp(&b.chains)));
     let mut used = vec![false; lines.len()];
@@ -668,29 +892,35 @@ fn merge_lines(ctx: &Context, chains: &[EdgeChain], mut lines: Vec<LineCandidate
             continue;
         }
         used[i] = true;
-        let seed = lines[i].fit;
-        let members: Vec<usize> = (i + 1..lines.len())
-            .filter(|&j| {
-                let f = &lines[j].fit;
-                !used[j]
-                    && angle_between_lines(&f.direction, &seed.direction) <= p.merge_angle_rad
-                    && seed.distance_to(&f.point_m) <= p.merge_distance_m
-            })
-            .collect();
-        let mut indices = lines[i].chains.clone();
-        for &j in &members {
-            indices.extend(lines[j].chains.iter().copied());
-        }
-        indices.sort_unstable();
-        let merged = if members.is_empty() { None } else { ctx.fit_line(&union_points(chains, &indices)).ok() };
-        match merged {
-            Some(fit) => {
-                for &j in &members {
-                    used[j] = true;
-                }
-                out.push(LineCandidate { chains: indices, fit });
+        let mut grown =
+            LineCandidate { chains: lines[i].chains.clone(), points: lines[i].points.clone(), fit: lines[i].fit };
+        for j in i + 1..lines.len() {
+            let piece = &lines[j];
+            if used[j]
+                || angle_between_lines(&piece.fit.direction, &grown.fit.direction) > MERGE_PIECE_ANGLE_RAD
+                || grown.fit.distance_to(&piece.fit.point_m) > MERGE_PIECE_DISTANCE_M.max(p.merge_distance_m)
+            {
+                continue;
             }
-            None => out.push(LineCandidate { chains: lines[i].chains.clone(), fit: seed }),
+            let points: Vec<Vector3<f64>> = grown.points.iter().chain(&piece.points).copied().collect();
+            let Ok(fit) = ctx.fit_line_piece(&points) else { continue };
+            let along = angle_between_lines(&fit.direction, &grown.fit.direction) <= p.merge_angle_rad;
+            // Nearly as straight as the line before: a piece of another edge a few millimetres
+            // off, or at an angle, makes it worse.
+            let straight = fit.rms_m <= MERGE_RMS_GROWTH * grown.fit.rms_m.max(MERGE_RMS_FLOOR_M);
+            // Every point of the piece on the union's line, not only on average.
+            let on_line = piece.points.iter().all(|q| fit.distance_to(q) <= p.merge_distance_m);
+            if along && straight && on_line {
+                used[j] = true;
+                grown.chains.extend(piece.chains.iter().copied());
+                grown.points = points;
+                grown.fit = fit;
+            }
+        }
+        grown.chains.sort_unstable();
+        grown.chains.dedup();
+        if ctx.long_enough(&grown.fit).is_ok() {
+            out.push(grown);
         }
     }
     out
@@ -978,6 +1208,7 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
         let line = &cand.fit;
         let quality = ctx.line_quality(line);
         let lay = layout(ctx, line);
+        let hinge_quality = quality * ctx.hinge_direction_factor(&line.direction);
         let evidence = |kind, angle| Evidence {
             kind,
             chain_indices: cand.chains.clone(),
@@ -1026,7 +1257,7 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
             };
             out.push(on_the_edge(
                 EvidenceKind::HingeLine,
-                quality * p.hinge_prior * near_factor,
+                hinge_quality * p.hinge_prior * near_factor,
                 format!(
                     "revolute (flap hinge): straight boundary edge {:.3} m long, grasp {:.3} m from the hinge",
                     line.length_m, lay.far_offset_m
@@ -1046,7 +1277,7 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
                     position_m: p.boundary_margin_m,
                     radius_m: None,
                 },
-                score: quality * p.hinge_prior * p.opposite_edge_prior * far_factor,
+                score: hinge_quality * p.hinge_prior * p.opposite_edge_prior * far_factor,
                 evidence: evidence(
                     EvidenceKind::HingeOppositeEdge,
                     angle_between_lines(&line.direction, &ctx.normal),
@@ -1065,7 +1296,7 @@ fn line_hypotheses(ctx: &Context, lines: &[LineCandidate]) -> Vec<JointHypothesi
             acrosses.push(HingeAt { index: out.len(), point_m: axis_point, direction: line.direction });
             out.push(on_the_edge(
                 EvidenceKind::HingeAcross,
-                quality * p.hinge_prior * p.across_prior,
+                hinge_quality * p.hinge_prior * p.across_prior,
                 format!(
                     "revolute (flap hinge): straight edge {:.3} m long across the segment, {:.0}% of it beyond (a coplanar neighbour), grasp {:.3} m from the hinge",
                     line.length_m,

@@ -316,12 +316,13 @@ fn wrap_angle(a: f64) -> f64 {
 }
 
 /// Turn a raw fit into a [`ModelFit`]: unwrap angles, orient the axis along the motion.
-fn summarise(track: &Track, kind: Kind, fit: &Fit, truncation: f64) -> ModelFit {
+/// `shared`: configurations saved by rest runs sharing one.
+fn summarise(track: &Track, kind: Kind, fit: &Fit, truncation: f64, shared: usize) -> ModelFit {
     let n = track.len();
     let free_parameters = match kind {
         Kind::Rigid => 0,
-        Kind::Prismatic => n + 1,
-        Kind::Revolute => n + 3,
+        Kind::Prismatic => n + 1 - shared,
+        Kind::Revolute => n + 3 - shared,
     };
     let members: Vec<usize> = (0..n).filter(|&k| fit.inliers[k]).collect();
     let count = members.len().max(1) as f64;
@@ -414,6 +415,46 @@ fn unknown(
     }
 }
 
+/// Consecutive samples at rest, this many or more, may share one configuration (see
+/// [`rest_runs`]).
+const MIN_REST_SAMPLES: usize = 10;
+
+/// Runs of at least [`MIN_REST_SAMPLES`] consecutive samples that stay within the noise model
+/// of the run's first (the robust cost's chi-square bound, on the difference of two samples).
+/// A part at rest has one configuration however long it rests: giving each sample its own
+/// cost the moving models `ln n` apiece, so a long rest around a short motion made the motion
+/// cheaper as outliers of "rigid" (a supervisor watching a part for seconds before the robot
+/// moves it). Each model then shares a run's configuration where that is the cheaper
+/// description ([`models::share_rest_configurations`]).
+fn rest_runs(track: &Track, params: &ArticulationParams) -> Vec<std::ops::Range<usize>> {
+    let n = track.len();
+    let bound = if track.rotations.is_some() { TRUNCATION_POSE } else { TRUNCATION_POSITION };
+    let (var_t, var_r) = (params.translation_sigma_m.powi(2), params.rotation_sigma_rad.powi(2));
+    let apart = |a: usize, b: usize| {
+        let translation = (track.positions[b] - track.positions[a]).norm_squared() / (2.0 * var_t);
+        let rotation = track
+            .rotations
+            .as_ref()
+            .map_or(0.0, |r| (r[a].transpose() * r[b]).scaled_axis().norm_squared() / (2.0 * var_r));
+        translation + rotation
+    };
+    let mut runs = Vec::new();
+    let mut start = 0;
+    while start < n {
+        let mut end = start + 1;
+        while end < n && apart(start, end) <= bound {
+            end += 1;
+        }
+        if end - start >= MIN_REST_SAMPLES {
+            runs.push(start..end);
+            start = end;
+        } else {
+            start += 1;
+        }
+    }
+    runs
+}
+
 fn estimate(track: &Track, params: &ArticulationParams) -> JointEstimate {
     let n = track.len();
     if n < params.min_samples {
@@ -432,11 +473,17 @@ fn estimate(track: &Track, params: &ArticulationParams) -> JointEstimate {
         inv_sigma_r: if with_rotation { 1.0 / params.rotation_sigma_rad } else { 0.0 },
         truncation,
     };
-    let raw: Vec<(Kind, Fit)> = [Kind::Rigid, Kind::Prismatic, Kind::Revolute]
+    let rests = rest_runs(track, params);
+    let raw: Vec<(Kind, Fit, usize)> = [Kind::Rigid, Kind::Prismatic, Kind::Revolute]
         .into_iter()
         .filter_map(|kind| models::fit(track, &noise, kind, params.translation_sigma_m).map(|f| (kind, f)))
+        .map(|(kind, mut fit)| {
+            let saved = models::share_rest_configurations(track, &noise, &mut fit, &rests, (n as f64).ln());
+            (kind, fit, saved)
+        })
         .collect();
-    let mut fits: Vec<ModelFit> = raw.iter().map(|(kind, fit)| summarise(track, *kind, fit, truncation)).collect();
+    let mut fits: Vec<ModelFit> =
+        raw.iter().map(|(kind, fit, saved)| summarise(track, *kind, fit, truncation, *saved)).collect();
     // A revolute fit whose rotation and path curvature are both below the noise floor is a
     // translation in disguise (an axis metres away, a tiny angle): it nests the prismatic model
     // and would only split its evidence, so it does not compete.
@@ -509,7 +556,7 @@ fn estimate(track: &Track, params: &ArticulationParams) -> JointEstimate {
             }
         }
         JointClass::Rigid => {
-            if let Some((_, rigid)) = raw.iter().find(|(k, _)| *k == Kind::Rigid) {
+            if let Some((_, rigid, _)) = raw.iter().find(|(k, _, _)| *k == Kind::Rigid) {
                 let members: Vec<usize> = (0..n).filter(|&k| rigid.inliers[k]).collect();
                 let times: Vec<f64> = members.iter().map(|&k| track.times_s[k]).collect();
                 // A linear trend catches a slow monotone motion best, three time blocks an

@@ -445,3 +445,62 @@ fn centroid_trace_fallback_long_arc_line_and_static() {
     let e = estimate_joint_from_centroids(&trace, &params).expect("valid");
     assert!(matches!(e.class, JointClass::Rigid | JointClass::Unknown), "{e:?}");
 }
+
+/// Long rests around a short motion: the supervisor watches the part before the robot moves
+/// it, and the tracker goes on after the hand stops. The rest must not hide the motion
+/// (each pose's own configuration used to cost the moving models ln n in the BIC, so 90
+/// poses at rest made a lift of a few frames cheaper as outliers of "rigid").
+#[test]
+fn rests_before_and_after_a_short_motion_do_not_hide_it() {
+    let quiet = PoseNoise { rotation_sigma_rad: 0.0, translation_sigma_m: 0.0 };
+    let pad = |motion: Vec<PoseSample>, exact: &[PoseSample], seed: u64, noise: PoseNoise| -> Vec<PoseSample> {
+        let (before, after) = (90, 12);
+        let dt = 1.0 / synthetic::FRAME_RATE_HZ;
+        let mut out = synthetic::rigid(&exact[0].base_from_part, before, noise, seed);
+        let moved = motion.len();
+        out.extend(motion.into_iter().map(|s| PoseSample { time_s: s.time_s + before as f64 * dt, ..s }));
+        let last = exact[exact.len() - 1].base_from_part;
+        out.extend(
+            synthetic::rigid(&last, after, noise, seed + 1)
+                .into_iter()
+                .map(|s| PoseSample { time_s: s.time_s + (before + moved) as f64 * dt, ..s }),
+        );
+        out
+    };
+    let mut rng = Pcg64::seed_from_u64(4242);
+    let (mut right, mut errors, mut total) = (0, Vec::new(), 0);
+    for i in 0..40 {
+        let noise = noise_for(i);
+        let (samples, truth) = if i % 2 == 0 {
+            let m = random_prismatic(&mut rng, (0.04, 0.10));
+            let frames = 10;
+            let exact = synthetic::prismatic(&m, frames, quiet, 0);
+            (
+                pad(synthetic::prismatic(&m, frames, noise, 100 + i as u64), &exact, 200 + i as u64, noise),
+                (JointClass::Prismatic, m.axis_direction_in_base),
+            )
+        } else {
+            let m = random_revolute(&mut rng, (40.0, 90.0));
+            let frames = 12;
+            let exact = synthetic::revolute(&m, frames, quiet, 0);
+            (
+                pad(synthetic::revolute(&m, frames, noise, 100 + i as u64), &exact, 200 + i as u64, noise),
+                (JointClass::Revolute, m.axis_direction_in_base),
+            )
+        };
+        total += 1;
+        let e = estimate(&samples);
+        if e.class == truth.0 {
+            right += 1;
+            if let Some(d) = e.axis_direction_in_base {
+                errors.push(d.dot(&truth.1).abs().min(1.0).acos().to_degrees());
+            }
+        } else {
+            println!("case {i}: {:?} expected, {:?} ({})", truth.0, e.class, e.reason);
+        }
+    }
+    let median_deg = median(&mut errors.clone());
+    println!("rests around short motions: {right} of {total} right, median axis error {median_deg:.2} deg");
+    assert!(right * 100 >= total * 95, "{right} of {total} right");
+    assert!(median_deg <= 2.0, "median axis error {median_deg:.2} deg");
+}

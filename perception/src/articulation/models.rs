@@ -209,6 +209,46 @@ fn evaluate(track: &Track, noise: &Noise, model: Model, warm: Option<&[f64]>) ->
     fit
 }
 
+/// Gives the samples of each run in `runs` one shared configuration (the mean of their own:
+/// each one's chi-square is nearly the same quadratic in it) where that describes the run
+/// more cheaply than a configuration each: where its robust cost grows by less than
+/// `cost_per_configuration` times the configurations saved. Returns how many were saved.
+/// A rigid fit has no configurations to share.
+pub(crate) fn share_rest_configurations(
+    track: &Track,
+    noise: &Noise,
+    fit: &mut Fit,
+    runs: &[std::ops::Range<usize>],
+    cost_per_configuration: f64,
+) -> usize {
+    if matches!(fit.model.shape, Shape::Rigid) {
+        return 0;
+    }
+    let revolute = matches!(fit.model.shape, Shape::Revolute { .. });
+    let mut saved = 0;
+    for run in runs.iter().filter(|r| r.len() >= 2) {
+        let first = fit.configurations[run.start];
+        // Angles about the first, so that a run at +-pi does not average to zero.
+        let offset = |q: f64| if revolute { wrap_angle(q - first) } else { q - first };
+        let shared = first + run.clone().map(|k| offset(fit.configurations[k])).sum::<f64>() / run.len() as f64;
+        let chi2_shared: Vec<f64> = run.clone().map(|k| chi2(track, noise, &fit.model, k, shared)).collect();
+        let own: f64 = run.clone().map(|k| fit.chi2[k].min(noise.truncation)).sum();
+        let common: f64 = chi2_shared.iter().map(|c| c.min(noise.truncation)).sum();
+        if common - own < (run.len() - 1) as f64 * cost_per_configuration {
+            for (k, c) in run.clone().zip(chi2_shared) {
+                let (t, r) = residuals(track, &fit.model, k, shared);
+                fit.configurations[k] = shared;
+                fit.chi2[k] = c;
+                fit.inliers[k] = c <= noise.truncation;
+                fit.translation_residuals[k] = t;
+                fit.rotation_residuals[k] = r;
+            }
+            saved += run.len() - 1;
+        }
+    }
+    saved
+}
+
 fn msac_cost(track: &Track, noise: &Noise, model: &Model) -> f64 {
     (0..track.len()).map(|k| best_configuration(track, noise, model, k, None, false).1.min(noise.truncation)).sum()
 }

@@ -191,6 +191,9 @@ pub struct TaskReport {
     pub estimate_class: Option<String>,
     pub estimate_axis_error_deg: Option<f64>,
     pub grasp_quality: Option<f64>,
+    /// The fitted hypothesis the supervisor approved, as the robot described its evidence;
+    /// `None` where he set the axis by hand.
+    pub hypothesis: Option<String>,
     pub world_version: u64,
 }
 
@@ -211,7 +214,7 @@ impl TaskReport {
                 "{{\"task\":\"{}\",\"mode\":\"{}\",\"success\":{},\"commands\":{},\"wall_s\":{:.2},",
                 "\"motion_s\":{:.2},\"start\":{:.4},\"end\":{:.4},\"goal\":{:.4},\"axis_error_deg\":{},",
                 "\"axis_offset_m\":{},\"estimate\":{},\"estimate_axis_error_deg\":{},\"grasp_quality\":{},",
-                "\"version\":{},\"reason\":{:?}}}"
+                "\"hypothesis\":{},\"version\":{},\"reason\":{:?}}}"
             ),
             self.task,
             self.mode,
@@ -227,6 +230,7 @@ impl TaskReport {
             self.estimate_class.as_ref().map_or("null".to_string(), |c| format!("{c:?}")),
             opt(self.estimate_axis_error_deg),
             opt(self.grasp_quality),
+            self.hypothesis.as_ref().map_or("null".to_string(), |h| format!("{h:?}")),
             self.world_version,
             self.reason,
         )
@@ -714,6 +718,8 @@ impl Supervisor {
             }
         }
         let a = s.affordance.context("no affordance")?;
+        report.hypothesis =
+            s.chosen_hypothesis.and_then(|i| s.hypotheses.get(i as usize)).map(|h| h.description.clone());
         let axis = v3(a.axis_direction_in_base.as_ref());
         report.axis_error_deg = Some(angle_deg(&axis, &v3(truth.state.axis_direction_in_base.as_ref())));
         if want == JointKind::Revolute {

@@ -1033,14 +1033,17 @@ fn best_rims(circles: &[CircleCandidate], rims: &[Option<Rim>]) -> Vec<Option<Ri
         .iter()
         .zip(rims)
         .map(|(c, own)| {
-            let own = (*own)?;
+            // A circle whose own band found no rim (a short arc of the inner outline, its
+            // centre 12-19 mm off on the tasks' valve, which then turned 0.89 of its goal)
+            // still takes the tube of another circle of the same wheel.
+            let reference = own.map_or(c.fit.center_m, |r| r.centre);
             let near = |t: &TorusFit| {
-                (t.center_m - own.centre).norm() <= 0.25 * c.fit.radius_m
+                (t.center_m - reference).norm() <= 0.25 * c.fit.radius_m
                     && angle_between_lines(&t.axis, &c.fit.normal) <= SAME_RIM_MAX_TILT_RAD
             };
             let best =
                 rims.iter().flatten().filter_map(|r| r.tube).filter(near).min_by(|a, b| a.rms_m.total_cmp(&b.rms_m));
-            Some(best.map_or(own, |t| Rim { centre: t.center_m, tube: Some(t) }))
+            best.map(|t| Rim { centre: t.center_m, tube: Some(t) }).or(*own)
         })
         .collect()
 }
@@ -1050,6 +1053,12 @@ fn best_rims(circles: &[CircleCandidate], rims: &[Option<Rim>]) -> Vec<Option<Ri
 const SAME_RIM_MAX_TILT_RAD: f64 = 0.2;
 
 fn circle_hypothesis(ctx: &Context, c: &CircleCandidate, rim: Option<Rim>) -> JointHypothesis {
+    // Where the centre came from, for the supervisor (and for a wheel turned about a wrong one).
+    let centre_from = match rim {
+        Some(Rim { tube: Some(_), .. }) => "centre and axis of a torus fitted to the rim's seen surface",
+        Some(Rim { tube: None, .. }) => "centre of the rim's seen surface",
+        None => "centre of the outline",
+    };
     let mut refined = c.fit;
     if let Some(Rim { centre, tube }) = rim {
         refined.center_m = centre;
@@ -1089,12 +1098,13 @@ fn circle_hypothesis(ctx: &Context, c: &CircleCandidate, rim: Option<Rim>) -> Jo
             axis_to_segment_normal_rad: angle_to_normal,
         },
         description: format!(
-            "revolute (wheel/valve): circle r = {:.3} m over {:.0} deg, axis {:.1} deg from segment normal ({}, {})",
+            "revolute (wheel/valve): circle r = {:.3} m over {:.0} deg, axis {:.1} deg from segment normal ({}, {}); {}",
             fit.radius_m,
             fit.arc_span_rad.to_degrees(),
             angle_to_normal.to_degrees(),
             fit.method.name(),
-            plane
+            plane,
+            centre_from
         ),
     }
 }

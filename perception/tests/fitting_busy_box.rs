@@ -43,6 +43,9 @@ struct Figures {
     /// within 5 degrees.
     hinge_offset_mm: Vec<f64>,
     skipped: usize,
+    /// Cases whose best suggestion lies mostly off the part (a segmentation miss, which the
+    /// supervisor corrects by stepping to the next): there is nothing of the part to fit.
+    off_part: usize,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -120,6 +123,16 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 }
                 continue;
             };
+            let on_part = best.indices.iter().filter(|i| truth.contains(i)).count();
+            if 2 * on_part < best.indices.len() {
+                println!(
+                    "{:?} layout {layout}: the best suggestion is off the part ({on_part} of {} pixels on it)",
+                    m.kind,
+                    best.indices.len()
+                );
+                fig.off_part += 1;
+                continue;
+            }
             let input = SegmentEdgesInput {
                 cloud: &cloud,
                 depth: &depth,
@@ -135,11 +148,11 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
             // The best-ranked revolute hypothesis (the supervisor toggles through the rest).
             let revolute = fit.result.hypotheses.iter().find_map(|h| match &h.kind {
                 JointKind::Revolute { axis_direction, axis_point_m } => {
-                    Some((axis_direction, axis_point_m, h.evidence.radius_m))
+                    Some((axis_direction, axis_point_m, h.evidence.radius_m, h.description.as_str()))
                 }
                 JointKind::Prismatic { .. } => None,
             });
-            let Some((dir, point, radius)) = revolute else {
+            let Some((dir, point, radius, description)) = revolute else {
                 println!(
                     "{:?} layout {layout}: no revolute model ({:?}, {} chains{})",
                     m.kind,
@@ -166,12 +179,13 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 let radius_err = (r - (rim + tube)).abs().min((r - (rim - tube)).abs()) * 1e3;
                 let offset_mm = off_axis_mm(point, &origin_cam.coords, &axis_cam);
                 println!(
-                    "{:?} layout {layout}: axis {axis_err:.2} deg, {offset_mm:.1} mm off it, radius {:.1} mm (rim {:.0} +- {:.0} mm): err {radius_err:.1} mm, {} chains",
+                    "{:?} layout {layout}: axis {axis_err:.2} deg, {offset_mm:.1} mm off it, radius {:.1} mm (rim {:.0} +- {:.0} mm): err {radius_err:.1} mm, {} chains; {}",
                     m.kind,
                     r * 1e3,
                     rim * 1e3,
                     tube * 1e3,
-                    fit.chains
+                    fit.chains,
+                    description.rsplit("; ").next().unwrap_or("")
                 );
                 fig.wheel_axis_deg.push(axis_err);
                 fig.wheel_radius_mm.push(radius_err);
@@ -199,7 +213,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
         }
     }
     println!(
-        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm, median centre {:.1} mm off the axis; hinges n={} (no model {}, of them {} of {} lids seen edge-on) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}",
+        "backend {}: wheels n={} (no model {}) median axis {:.2} deg, median radius {:.1} mm, median centre {:.1} mm off the axis; hinges n={} (no model {}, of them {} of {} lids seen edge-on) median {:.2} deg (levers {:.2}, flaps {:.2}) max {:.2}; skipped {}, best suggestion off the part {}",
         k.info().kind,
         fig.wheel_axis_deg.len(),
         fig.wheel_no_model,
@@ -214,7 +228,8 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
         median(&fig.lever_axis_deg),
         median(&fig.flap_axis_deg),
         fig.hinge_axis_deg.iter().copied().fold(0.0, f64::max),
-        fig.skipped
+        fig.skipped,
+        fig.off_part
     );
     fig
 }
@@ -264,9 +279,14 @@ fn rough_rect(pixels: &[u32], width: u32, height: u32, factor: f64) -> PixelRect
 #[test]
 fn wheels_and_hinges_from_edges_cpu() {
     let fig = run(cpu(), &(0..24).collect::<Vec<_>>());
+    // One at the time of writing: layout 10's valve, whose best suggestion is a face of
+    // another part (segmentation's figure, not fitting's).
+    assert!(fig.off_part <= 2, "{} best suggestions off the part", fig.off_part);
     assert!(fig.wheel_axis_deg.len() >= 32, "only {} wheel cases", fig.wheel_axis_deg.len());
     assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
     assert!(median(&fig.wheel_radius_mm) <= 5.0, "median wheel radius error {:.1} mm", median(&fig.wheel_radius_mm));
+    // Every wheel's best revolute hypothesis is a circle, not a straight edge taken for a hinge.
+    assert!(fig.wheel_radius_mm.iter().all(|r| r.is_finite()), "a wheel fitted without a circle");
     // Not one of the figures, but a wheel turned about a centre off its axis falls
     // short (the tasks' valve turned 0.87 of its goal about one 19 mm off): 1.0 mm at the time
     // of writing, 5.2 mm when the centre came from a ring through the rim's seen surface.

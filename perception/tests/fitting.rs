@@ -1096,3 +1096,38 @@ fn a_sliver_seen_edge_on_gets_no_model() {
     let ratio = SegmentInfo::from_points(bar).expect("bar").edge_on_rms_ratio().expect("ratio");
     assert!(ratio > 3.0, "bar ratio {ratio:.2}");
 }
+
+/// An edge the sensor lost in places: four pieces of 4 cm, each too short for a line by
+/// itself (the minimum is 0.3 of the selection diameter, 8.7 cm here), joined into one. No
+/// other edge is seen, so without the join there would be no model at all.
+#[test]
+fn an_edge_broken_into_short_pieces_is_joined() {
+    let camera = PinholeCamera::default();
+    let mut rng = synthetic::rng(97);
+    let center = Vector3::new(0.0, 0.05, 1.0);
+    let normal = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 30_f64.to_radians()) * -Vector3::z();
+    let u = Vector3::x();
+    let v = normal.cross(&u).normalize();
+    let (half_u, half_v) = (0.12, 0.08);
+    let mut edges = Vec::new();
+    for k in 0..4 {
+        let a = -half_u + 0.06 * k as f64 + 0.01;
+        let start = center + a * u + half_v * v;
+        edges.extend(synthetic::line_edge_pixels(&camera, start, start + 0.04 * u, 0.001, &mut rng));
+    }
+    let chains = link_edge_chains(&edges, camera.width, camera.height, &LinkParams::default()).expect("link");
+    assert_eq!(chains.len(), 4, "four separate pieces");
+    let points = synthetic::rectangle_points(center, u, v, [half_u, half_v], 0.008, 0.001, &mut rng);
+    let segment = SegmentInfo::from_points(points).expect("segment");
+    let result = fit_joint_models(&chains, &segment, &ModelFitParams::default()).expect("fit");
+    assert!(result.no_model.is_none(), "{:?} {:?}", result.no_model, result.rejections);
+    let line = result
+        .hypotheses
+        .iter()
+        .find(|h| h.evidence.kind == EvidenceKind::HingeLine)
+        .expect("the joined edge as a hinge");
+    assert_eq!(line.evidence.chain_indices, vec![0, 1, 2, 3]);
+    assert!(line.evidence.line_length_m.is_some_and(|l| l > 0.2), "{:?}", line.evidence.line_length_m);
+    let JointKind::Revolute { axis_direction, .. } = line.kind else { panic!("revolute expected") };
+    assert!(angle_between_lines(&axis_direction, &u) <= 2_f64.to_radians());
+}

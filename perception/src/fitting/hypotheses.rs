@@ -787,12 +787,13 @@ pub fn fit_joint_models(
     if !any_long {
         return Ok(no_model(NoModelReason::AllChainsTooShort, rejections));
     }
-    if circles.is_empty() && lines.iter().all(|l| ctx.long_enough(&l.fit).is_err()) {
+    // Pieces too short alone may join into an edge long enough.
+    let lines = merge_lines(&ctx, lines);
+    if circles.is_empty() && lines.is_empty() {
         return Ok(no_model(NoModelReason::AllRejected, rejections));
     }
 
     let circles = merge_circles(&ctx, chains, circles);
-    let lines = merge_lines(&ctx, lines);
     let rims: Vec<Option<Rim>> = circles.iter().map(|c| rim_centre(&ctx, &c.fit)).collect();
     let rims = best_rims(&circles, &rims);
     let mut hypotheses: Vec<JointHypothesis> =

@@ -23,8 +23,12 @@ use crate::rrt::{PlanStats, RrtOptions};
 use crate::scene::{WorldOptions, build_world};
 use crate::trajectory::{Limits, Trajectory};
 
-/// Most plans kept for Execute (oldest dropped first).
-const MAX_PLANS: usize = 64;
+/// Most plans kept for Execute (oldest dropped first). One task's preparation stores a
+/// plan per grasp candidate's approach and per motion preview (re-planned slower when the
+/// tool would move too fast), and executes the approach it stored first: at 64, a task
+/// started afresh had its approach (plan 60) dropped before Execute. A plan without its
+/// world is a timed path: kilobytes, against the megabytes of a world.
+const MAX_PLANS: usize = 512;
 /// The newest plans that keep the collision world they were made in (about 10 MB each,
 /// shared by the plans of one scene); older ones are previewed in the current world.
 const MAX_PLAN_WORLDS: usize = 8;

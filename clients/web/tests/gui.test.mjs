@@ -308,6 +308,27 @@ test("f: a second browser watches the same world and cannot command", { timeout:
 
 const moving = (ms) => jw.movedOver(ms) > 1e-3;
 const still = (ms) => jw.movedOver(ms) < 1e-4;
+/**
+ * Waits for the arm to move. A heartbeat late on a loaded machine may have the watchdog stop
+ * it first (phase Paused, "robot stopped: ... heartbeat"); the supervisor then resumes it, as
+ * he would, once.
+ */
+async function untilMovingDespiteLateHeartbeats(ms) {
+  const end = Date.now() + ms;
+  let resumed = false;
+  while (!moving(300)) {
+    const w = ww.state;
+    const stopped = w.events.slice(-3).some((e) => /^robot stopped: .*heartbeat/.test(e.text));
+    if (!resumed && w.phase === TaskPhase.PAUSED && stopped) {
+      console.log("a late heartbeat stopped the arm before it moved: resuming");
+      resumed = true;
+      await gui.page.keyboard.press(" ");
+    }
+    if (Date.now() > end) throw new Error(`timed out waiting for the arm to move (moved ${jw.movedOver(300)})`);
+    await new Promise((r) => setTimeout(r, 25));
+  }
+}
+
 async function until(f, ms, what) {
   const end = Date.now() + ms;
   while (!f()) {
@@ -365,14 +386,29 @@ test("e: execute, pause, resume and cancel reach the planner's arm", { timeout: 
   await until(() => moving(300), 10000, "the arm to move");
   await shot(page, "e-executing");
 
-  const beforeKey = ww.state.version;
+  let beforeKey = ww.state.version;
   await page.keyboard.press(" ");
   const since = (x) => x.events.filter((e) => e.version > beforeKey && !e.text.startsWith("progress "));
   s = await world(
-    (x) => x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text)),
+    (x) =>
+      (x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text))) ||
+      (x.phase === TaskPhase.EXECUTING && since(x).some((e) => e.text === "resumed")),
     10000,
     "paused",
   );
+  if (s.phase === TaskPhase.EXECUTING) {
+    // A watchdog stop just before the key (a heartbeat late on a loaded machine) made the
+    // key a Resume: the arm goes on, and the supervisor presses it again to pause.
+    const seen = since(s).map((e) => e.text);
+    console.log(`a late heartbeat stopped the arm before the key: ${seen.join(" | ")}`);
+    beforeKey = ww.state.version;
+    await page.keyboard.press(" ");
+    s = await world(
+      (x) => x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text)),
+      10000,
+      "paused",
+    );
+  }
   // A watchdog stop first (a heartbeat late on a loaded machine) would make the key a Resume.
   const hbAtPause = await page.evaluate(() => window.__surrogate.heartbeatTiming());
   assert.ok(
@@ -407,7 +443,7 @@ test("g: a lost heartbeat stops the arm, and the GUI says so", { timeout: 150000
   await planOnLever();
   await page.keyboard.press("x");
   await world(phase(TaskPhase.EXECUTING), 10000, "execution");
-  await until(() => moving(300), 10000, "the arm to move");
+  await untilMovingDespiteLateHeartbeats(10000);
   // The network drops the heartbeats (the page keeps sending them).
   const route = "**/surrogate.v1.SessionService/Heartbeat";
   await context.route(route, (r) => r.abort());

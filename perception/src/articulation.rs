@@ -415,46 +415,6 @@ fn unknown(
     }
 }
 
-/// Consecutive samples at rest, this many or more, may share one configuration (see
-/// [`rest_runs`]).
-const MIN_REST_SAMPLES: usize = 10;
-
-/// Runs of at least [`MIN_REST_SAMPLES`] consecutive samples that stay within the noise model
-/// of the run's first (the robust cost's chi-square bound, on the difference of two samples).
-/// A part at rest has one configuration however long it rests: giving each sample its own
-/// cost the moving models `ln n` apiece, so a long rest around a short motion made the motion
-/// cheaper as outliers of "rigid" (a supervisor watching a part for seconds before the robot
-/// moves it). Each model then shares a run's configuration where that is the cheaper
-/// description ([`models::share_rest_configurations`]).
-fn rest_runs(track: &Track, params: &ArticulationParams) -> Vec<std::ops::Range<usize>> {
-    let n = track.len();
-    let bound = if track.rotations.is_some() { TRUNCATION_POSE } else { TRUNCATION_POSITION };
-    let (var_t, var_r) = (params.translation_sigma_m.powi(2), params.rotation_sigma_rad.powi(2));
-    let apart = |a: usize, b: usize| {
-        let translation = (track.positions[b] - track.positions[a]).norm_squared() / (2.0 * var_t);
-        let rotation = track
-            .rotations
-            .as_ref()
-            .map_or(0.0, |r| (r[a].transpose() * r[b]).scaled_axis().norm_squared() / (2.0 * var_r));
-        translation + rotation
-    };
-    let mut runs = Vec::new();
-    let mut start = 0;
-    while start < n {
-        let mut end = start + 1;
-        while end < n && apart(start, end) <= bound {
-            end += 1;
-        }
-        if end - start >= MIN_REST_SAMPLES {
-            runs.push(start..end);
-            start = end;
-        } else {
-            start += 1;
-        }
-    }
-    runs
-}
-
 fn estimate(track: &Track, params: &ArticulationParams) -> JointEstimate {
     let n = track.len();
     if n < params.min_samples {
@@ -473,7 +433,7 @@ fn estimate(track: &Track, params: &ArticulationParams) -> JointEstimate {
         inv_sigma_r: if with_rotation { 1.0 / params.rotation_sigma_rad } else { 0.0 },
         truncation,
     };
-    let rests = rest_runs(track, params);
+    let rests = models::rest_runs(track, &noise);
     let raw: Vec<(Kind, Fit, usize)> = [Kind::Rigid, Kind::Prismatic, Kind::Revolute]
         .into_iter()
         .filter_map(|kind| models::fit(track, &noise, kind, params.translation_sigma_m).map(|f| (kind, f)))

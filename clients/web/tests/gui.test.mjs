@@ -389,10 +389,10 @@ test("e: execute, pause, resume and cancel reach the planner's arm", { timeout: 
   let beforeKey = ww.state.version;
   await page.keyboard.press(" ");
   const since = (x) => x.events.filter((e) => e.version > beforeKey && !e.text.startsWith("progress "));
+  const pausedSinceKey = (x) =>
+    x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text));
   s = await world(
-    (x) =>
-      (x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text))) ||
-      (x.phase === TaskPhase.EXECUTING && since(x).some((e) => e.text === "resumed")),
+    (x) => pausedSinceKey(x) || (x.phase === TaskPhase.EXECUTING && since(x).some((e) => e.text === "resumed")),
     10000,
     "paused",
   );
@@ -403,11 +403,7 @@ test("e: execute, pause, resume and cancel reach the planner's arm", { timeout: 
     console.log(`a late heartbeat stopped the arm before the key: ${seen.join(" | ")}`);
     beforeKey = ww.state.version;
     await page.keyboard.press(" ");
-    s = await world(
-      (x) => x.phase === TaskPhase.PAUSED && since(x).some((e) => /^(paused|robot stopped)/.test(e.text)),
-      10000,
-      "paused",
-    );
+    s = await world(pausedSinceKey, 10000, "paused");
   }
   // A watchdog stop first (a heartbeat late on a loaded machine) would make the key a Resume.
   const hbAtPause = await page.evaluate(() => window.__surrogate.heartbeatTiming());

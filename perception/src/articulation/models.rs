@@ -209,6 +209,41 @@ fn evaluate(track: &Track, noise: &Noise, model: Model, warm: Option<&[f64]>) ->
     fit
 }
 
+/// Consecutive samples at rest, this many or more, may share one configuration.
+const MIN_REST_SAMPLES: usize = 10;
+
+/// Runs of at least [`MIN_REST_SAMPLES`] consecutive samples that stay within the noise model
+/// of the run's first (the robust cost's chi-square bound, on the difference of two samples).
+/// A part at rest has one configuration however long it rests: giving each sample its own
+/// cost the moving models `ln n` apiece, so a long rest around a short motion made the motion
+/// cheaper as outliers of "rigid" (a supervisor watching a part for seconds before the robot
+/// moves it). Each model then shares a run's configuration where that is the cheaper
+/// description ([`share_rest_configurations`]).
+pub(crate) fn rest_runs(track: &Track, noise: &Noise) -> Vec<std::ops::Range<usize>> {
+    let n = track.len();
+    // Each sample carries the noise once, so their difference twice.
+    let apart = |a: usize, b: usize| {
+        let translation = ((track.positions[b] - track.positions[a]) * noise.inv_sigma_t).norm_squared();
+        let rotation = (track.rotation(a).transpose() * track.rotation(b)).scaled_axis() * noise.inv_sigma_r;
+        0.5 * (translation + rotation.norm_squared())
+    };
+    let mut runs = Vec::new();
+    let mut start = 0;
+    while start < n {
+        let mut end = start + 1;
+        while end < n && apart(start, end) <= noise.truncation {
+            end += 1;
+        }
+        if end - start >= MIN_REST_SAMPLES {
+            runs.push(start..end);
+            start = end;
+        } else {
+            start += 1;
+        }
+    }
+    runs
+}
+
 /// Gives the samples of each run in `runs` one shared configuration (the mean of their own:
 /// each one's chi-square is nearly the same quadratic in it) where that describes the run
 /// more cheaply than a configuration each: where its robust cost grows by less than
@@ -226,7 +261,7 @@ pub(crate) fn share_rest_configurations(
     }
     let revolute = matches!(fit.model.shape, Shape::Revolute { .. });
     let mut saved = 0;
-    for run in runs.iter().filter(|r| r.len() >= 2) {
+    for run in runs {
         let first = fit.configurations[run.start];
         // Angles about the first, so that a run at +-pi does not average to zero.
         let offset = |q: f64| if revolute { wrap_angle(q - first) } else { q - first };

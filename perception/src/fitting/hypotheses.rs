@@ -581,13 +581,16 @@ impl Context<'_> {
         let oblique = in_plane.norm() >= 30_f64.to_radians().sin();
         let along_sight = direction.dot(&in_plane.normalize()).abs() > 45_f64.to_radians().cos();
         let sight_factor = if oblique && along_sight { p.along_sight_hinge_factor } else { 1.0 };
-        let level_factor = match self.segment.up_in_camera.map(|up| up.normalize()) {
+        // A level or upright panel has no level line to go by.
+        let tilted = |up: &Vector3<f64>| {
+            let tilt_rad = angle_between_lines(up, &self.normal);
+            tilt_rad >= p.min_hinge_tilt_rad && tilt_rad <= 0.5 * PI - p.min_hinge_tilt_rad
+        };
+        let level_factor = match self.segment.up_in_camera.map(|up| up.normalize()).filter(tilted) {
             Some(up) => {
-                let tilt_rad = angle_between_lines(&up, &self.normal);
-                let tilted = tilt_rad >= p.min_hinge_tilt_rad && tilt_rad <= 0.5 * PI - p.min_hinge_tilt_rad;
                 let level = up.cross(&self.normal).normalize();
                 let off_level = direction.dot(&level).abs() < 45_f64.to_radians().cos();
-                if tilted && off_level { p.off_level_hinge_factor } else { 1.0 }
+                if off_level { p.off_level_hinge_factor } else { 1.0 }
             }
             None => 1.0,
         };

@@ -1,11 +1,24 @@
 //! Every WGSL kernel parses, validates, specialises its overrides and lowers
 //! to SPIR-V with naga, and the generated metadata matches naga's reflection.
-//! Needs no GPU.
+//! The source checked is the crate's embedded one, includes expanded, which is
+//! what the GPU backend compiles. Needs no GPU.
 
 use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
 
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 use surrogate_shaders::{BindingKind, KERNELS};
+
+#[path = "../build/include.rs"]
+mod include;
+
+fn wgsl_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("wgsl")
+}
+
+fn read_include(name: &str) -> Result<String, String> {
+    std::fs::read_to_string(wgsl_dir().join(include::INCLUDE_DIR).join(name)).map_err(|e| e.to_string())
+}
 
 fn validate(module: &naga::Module) -> naga::valid::ModuleInfo {
     Validator::new(ValidationFlags::all(), Capabilities::default()).validate(module).unwrap_or_else(|e| panic!("{e:?}"))
@@ -103,4 +116,85 @@ fn host_visible_constants_are_exported() {
     for k in [RANSAC_PLANES, RANSAC_CIRCLES] {
         assert!(k.constant("HB").is_some() && k.constant("PPT").is_some(), "{}", k.file);
     }
+}
+
+#[test]
+fn embedded_sources_are_the_expanded_files() {
+    for k in KERNELS {
+        let raw = std::fs::read_to_string(wgsl_dir().join(k.file)).expect("kernel file");
+        let expanded = include::expand(k.file, &raw, &mut read_include).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(k.wgsl, expanded, "{}: stale or differently expanded", k.file);
+        assert!(k.wgsl.lines().all(|l| include::directive(l).is_none()), "{}: directive left", k.file);
+    }
+}
+
+/// Module-scope `fn`, `const` and `struct` declarations of `src`, each as its
+/// text up to the closing `}` at column 0 (one line for a `const`).
+fn declarations(src: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let mut lines = src.lines();
+    while let Some(line) = lines.next() {
+        if line.starts_with("const ") {
+            out.insert(line.to_string());
+        } else if line.starts_with("fn ") || line.starts_with("struct ") {
+            let mut item = line.to_string();
+            for l in lines.by_ref() {
+                item.push('\n');
+                item.push_str(l);
+                if l == "}" {
+                    break;
+                }
+            }
+            out.insert(item);
+        }
+    }
+    out
+}
+
+#[test]
+fn no_kernel_keeps_its_own_copy_of_a_shared_helper() {
+    let mut shared = BTreeSet::new();
+    for e in std::fs::read_dir(wgsl_dir().join(include::INCLUDE_DIR)).expect("include dir") {
+        let path = e.expect("entry").path();
+        shared.extend(declarations(&std::fs::read_to_string(&path).expect("include file")));
+    }
+    assert!(shared.iter().any(|d| d.starts_with("fn finite_bits(")));
+    for k in KERNELS {
+        let raw = std::fs::read_to_string(wgsl_dir().join(k.file)).expect("kernel file");
+        let copies: Vec<_> = declarations(&raw).intersection(&shared).cloned().collect();
+        assert!(copies.is_empty(), "{}: copies of what wgsl/include/ holds: {copies:?}", k.file);
+    }
+}
+
+#[test]
+fn include_step_errors_name_the_problem() {
+    let files = [
+        ("a.wgsl", "// #include \"b.wgsl\"\nfn a() {}\n"),
+        ("b.wgsl", "// #include \"a.wgsl\"\n"),
+        ("c.wgsl", "fn c() {}\n"),
+        ("d.wgsl", "// #include \"c.wgsl\"\nfn d() { c(); }\n"),
+    ];
+    let mut read = |name: &str| {
+        files.iter().find(|(n, _)| *n == name).map(|(_, t)| t.to_string()).ok_or_else(|| "not found".to_string())
+    };
+
+    let missing = include::expand("k.wgsl", "\n// #include \"nope.wgsl\"\n", &mut read)
+        .expect_err("a missing include is an error");
+    assert_eq!(missing, "k.wgsl:2: include \"nope.wgsl\": not found");
+
+    let cycle = include::expand("k.wgsl", "// #include \"a.wgsl\"\n", &mut read).expect_err("a cycle is an error");
+    assert_eq!(cycle, "include/b.wgsl:1: include cycle: k.wgsl -> include/a.wgsl -> include/b.wgsl -> include/a.wgsl");
+
+    let malformed =
+        include::expand("k.wgsl", "// #include <c.wgsl>\n", &mut read).expect_err("a malformed directive is an error");
+    assert!(malformed.starts_with("k.wgsl:1: malformed include"), "{malformed}");
+    let nested = include::expand("k.wgsl", "// #include \"../c.wgsl\"\n", &mut read)
+        .expect_err("a path in the name is an error");
+    assert!(nested.starts_with("k.wgsl:1: malformed include"), "{nested}");
+
+    // Once per kernel: d's include of c is satisfied by the kernel's.
+    let once = include::expand("k.wgsl", "// #include \"c.wgsl\"\n// #include \"d.wgsl\"\n", &mut read)
+        .expect("a repeated include is fine");
+    assert_eq!(once.matches("fn c()").count(), 1, "{once}");
+    assert!(once.contains("// >>> include/d.wgsl\n// include/c.wgsl is already included above\nfn d()"), "{once}");
 }

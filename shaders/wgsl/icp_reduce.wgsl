@@ -32,7 +32,6 @@ struct Params {
 }
 
 const N_SUMS: u32 = 44u;
-const NO_MATCH: u32 = 0xffffffffu;
 
 // The tree reduction needs a power of two.
 override WG: u32 = 64u;
@@ -49,20 +48,8 @@ override WG: u32 = 64u;
 // Term k of thread t lives at k * WG + t.
 var<workgroup> sums: array<f32, N_SUMS * WG>;
 
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
-
-fn transform(p: vec3<f32>) -> vec3<f32> {
-    let r0 = params.pose0;
-    let r1 = params.pose1;
-    let r2 = params.pose2;
-    return vec3<f32>(
-        r0.x * p.x + r0.y * p.y + r0.z * p.z + r0.w,
-        r1.x * p.x + r1.y * p.y + r1.z * p.z + r1.w,
-        r2.x * p.x + r2.y * p.y + r2.z * p.z + r2.w,
-    );
-}
+// #include "common.wgsl"
+// #include "icp.wgsl"
 
 // Twin of cpu::project_to_index.
 fn project_to_index(m: vec3<f32>) -> u32 {

@@ -20,7 +20,6 @@ struct Params {
     _pad1: u32,
 }
 
-const NO_MATCH: u32 = 0xffffffffu;
 // Largest target the host sends here (read by the host, not the shader).
 const MAX_TARGETS: u32 = 16384u;
 
@@ -35,20 +34,8 @@ override WG: u32 = 256u;
 
 var<workgroup> tile: array<vec4<f32>, WG>;
 
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
-
-fn transform(p: vec3<f32>) -> vec3<f32> {
-    let r0 = params.pose0;
-    let r1 = params.pose1;
-    let r2 = params.pose2;
-    return vec3<f32>(
-        r0.x * p.x + r0.y * p.y + r0.z * p.z + r0.w,
-        r1.x * p.x + r1.y * p.y + r1.z * p.z + r1.w,
-        r2.x * p.x + r2.y * p.y + r2.z * p.z + r2.w,
-    );
-}
+// #include "common.wgsl"
+// #include "icp.wgsl"
 
 @compute @workgroup_size(WG)
 fn main(

@@ -29,8 +29,6 @@ struct Params {
     _pad0: u32,
 }
 
-const NO_MATCH: u32 = 0xffffffffu;
-
 override WG: u32 = 64u;
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -42,20 +40,8 @@ override WG: u32 = 64u;
 @group(0) @binding(3) var<storage, read> cell_start: array<u32>;
 @group(0) @binding(4) var<storage, read_write> partner: array<u32>;
 
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
-
-fn transform(p: vec3<f32>) -> vec3<f32> {
-    let r0 = params.pose0;
-    let r1 = params.pose1;
-    let r2 = params.pose2;
-    return vec3<f32>(
-        r0.x * p.x + r0.y * p.y + r0.z * p.z + r0.w,
-        r1.x * p.x + r1.y * p.y + r1.z * p.z + r1.w,
-        r2.x * p.x + r2.y * p.y + r2.z * p.z + r2.w,
-    );
-}
+// #include "common.wgsl"
+// #include "icp.wgsl"
 
 // Squared distance from m to cell (x, y, z), its box grown by the slack.
 fn box_d2(m: vec3<f32>, x: i32, y: i32, z: i32) -> f32 {

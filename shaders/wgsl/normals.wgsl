@@ -28,9 +28,7 @@ override WG: u32 = 64u;
 
 const FRAC_PI_3: f32 = 1.0471975511965979;
 
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
+// #include "common.wgsl"
 
 // xyz, w = 1 when all three coordinates are finite.
 fn load(i: u32) -> vec4<f32> {

@@ -3,12 +3,8 @@
 // circle curve, CPU twin surrogate_compute::ransac::circle_distance in the
 // same f32 operation order; non-finite points never count.
 
-struct Params {
-    n_points: u32,
-    n_hyps: u32,
-    threshold: f32,
-    _pad0: u32,
-}
+// Params and load().
+// #include "ransac.wgsl"
 
 struct Circle {
     // xyz centre, w radius.
@@ -29,23 +25,6 @@ override WG: u32 = 256u;
 
 var<workgroup> hyp: array<Circle, HB>;
 var<workgroup> local_counts: array<atomic<u32>, HB>;
-
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
-
-fn load(i: u32) -> vec4<f32> {
-    if i >= params.n_points {
-        return vec4<f32>(0.0);
-    }
-    let bx = points[i * 3u];
-    let by = points[i * 3u + 1u];
-    let bz = points[i * 3u + 2u];
-    if finite_bits(bx) && finite_bits(by) && finite_bits(bz) {
-        return vec4<f32>(bitcast<f32>(bx), bitcast<f32>(by), bitcast<f32>(bz), 1.0);
-    }
-    return vec4<f32>(0.0);
-}
 
 fn circle_distance(p: vec3<f32>, c: Circle) -> f32 {
     let ctr = c.centre_radius.xyz;

@@ -5,12 +5,8 @@
 // CPU twin: CpuBackend::score_planes (|a x + b y + c z + d| <= threshold,
 // non-finite points never count).
 
-struct Params {
-    n_points: u32,
-    n_hyps: u32,
-    threshold: f32,
-    _pad0: u32,
-}
+// Params and load().
+// #include "ransac.wgsl"
 
 // Hypotheses per workgroup.
 const HB: u32 = 64u;
@@ -29,24 +25,6 @@ override WG: u32 = 256u;
 
 var<workgroup> hyp: array<vec4<f32>, HB>;
 var<workgroup> local_counts: array<atomic<u32>, HB>;
-
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
-
-// xyz, w = 1 when all three coordinates are finite.
-fn load(i: u32) -> vec4<f32> {
-    if i >= params.n_points {
-        return vec4<f32>(0.0);
-    }
-    let bx = points[i * 3u];
-    let by = points[i * 3u + 1u];
-    let bz = points[i * 3u + 2u];
-    if finite_bits(bx) && finite_bits(by) && finite_bits(bz) {
-        return vec4<f32>(bitcast<f32>(bx), bitcast<f32>(by), bitcast<f32>(bz), 1.0);
-    }
-    return vec4<f32>(0.0);
-}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {

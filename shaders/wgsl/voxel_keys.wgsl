@@ -16,9 +16,7 @@ override WG: u32 = 256u;
 @group(0) @binding(1) var<storage, read> points: array<u32>;
 @group(0) @binding(2) var<storage, read_write> keys: array<i32>;
 
-fn finite_bits(b: u32) -> bool {
-    return (b & 0x7f800000u) != 0x7f800000u;
-}
+// #include "common.wgsl"
 
 @compute @workgroup_size(WG)
 fn main(

@@ -23,8 +23,8 @@ use surrogate_proto::v1::{
     SuggestSegmentsRequest, WatchRequest, WorldEvent, command_request::Action, world_event,
 };
 use surrogate_session::{
-    Affordance, AutoStep, AutonomyLevel, Command, HypothesisSummary, JointType, Phase, PixelRect, RectOp, Session,
-    SessionError, SuggestionSummary, Update, ViewCamera, WatchEvent, WorldState,
+    Affordance, AutoStep, AutonomyLevel, Command, CommandKind, HypothesisSummary, JointType, Phase, PixelRect, RectOp,
+    Session, SessionError, SuggestionSummary, Update, ViewCamera, WatchEvent, WorldState,
 };
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
@@ -686,6 +686,38 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
             .map(|e| pb::EventRecord { version: e.version, time_ms: e.time_ms, text: e.text.clone() })
             .collect(),
         stowing: s.stowing,
+        allowed_commands: s.allowed_commands.iter().map(|&k| command_kind(k) as i32).collect(),
+        adjustable: s.adjustable,
+        frame_frozen: s.frame_frozen,
+    }
+}
+
+fn command_kind(k: CommandKind) -> pb::CommandKind {
+    match k {
+        CommandKind::TakeControl => pb::CommandKind::TakeControl,
+        CommandKind::ReleaseControl => pb::CommandKind::ReleaseControl,
+        CommandKind::SetAutonomy => pb::CommandKind::SetAutonomy,
+        CommandKind::Select => pb::CommandKind::Select,
+        CommandKind::NextSuggestion => pb::CommandKind::NextSuggestion,
+        CommandKind::PreviousSuggestion => pb::CommandKind::PreviousSuggestion,
+        CommandKind::AcceptSegment => pb::CommandKind::AcceptSegment,
+        CommandKind::Fit => pb::CommandKind::Fit,
+        CommandKind::ChooseHypothesis => pb::CommandKind::ChooseHypothesis,
+        CommandKind::SetAffordance => pb::CommandKind::SetAffordance,
+        CommandKind::AdjustAxis => pb::CommandKind::AdjustAxis,
+        CommandKind::AdjustGrasp => pb::CommandKind::AdjustGrasp,
+        CommandKind::SetGoal => pb::CommandKind::SetGoal,
+        CommandKind::PlanGrasps => pb::CommandKind::PlanGrasps,
+        CommandKind::ChooseGrasp => pb::CommandKind::ChooseGrasp,
+        CommandKind::Preview => pb::CommandKind::Preview,
+        CommandKind::Execute => pb::CommandKind::Execute,
+        CommandKind::Pause => pb::CommandKind::Pause,
+        CommandKind::Resume => pb::CommandKind::Resume,
+        CommandKind::Cancel => pb::CommandKind::Cancel,
+        CommandKind::ConfirmResume => pb::CommandKind::ConfirmResume,
+        CommandKind::NewTask => pb::CommandKind::NewTask,
+        CommandKind::JogJoint => pb::CommandKind::JogJoint,
+        CommandKind::StowArm => pb::CommandKind::StowArm,
     }
 }
 

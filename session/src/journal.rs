@@ -132,7 +132,7 @@ impl Journal {
     /// A torn last line (the process died mid-write) is dropped and reported; any other
     /// unreadable line is an error, so a corrupt journal is never half-applied silently. A
     /// new journal starts with its format line. The entries themselves are for the review
-    /// ([`crate::review`]) to read.
+    /// ([`crate::review`](mod@crate::review)) to read.
     pub fn open(path: impl AsRef<Path>) -> Result<(Self, WorldModel, Option<String>), SessionError> {
         let path = path.as_ref().to_path_buf();
         let io = |e: std::io::Error| SessionError::Journal(format!("{}: {e}", path.display()));

@@ -5,7 +5,7 @@
 //! - [`hub`]: one owner ([`Session`]) that versions every change, journals it and broadcasts it
 //!   to any number of watchers; a watcher that falls behind gets a fresh snapshot.
 //! - [`journal`]: the append-only file a restarted service replays.
-//! - [`review`]: a journal read back step by step for an after-action review.
+//! - [`review`](mod@review): a journal read back step by step for an after-action review.
 
 pub mod hub;
 pub mod journal;
@@ -15,9 +15,9 @@ pub mod review;
 pub use hub::{Session, WatchEvent, Watcher};
 pub use journal::{JOURNAL_FORMAT, Journal, JournalEntry};
 pub use model::{
-    Affordance, AutoStep, AutonomyLevel, Change, Command, EstimateSummary, GraspSummary, HypothesisSummary, JointType,
-    Phase, PixelRect, PlanSummary, Progress, RectOp, SelectionStep, SuggestionSummary, Update, ViewCamera, WorldModel,
-    WorldState,
+    Affordance, AutoStep, AutonomyLevel, Change, Command, CommandKind, EstimateSummary, GraspSummary,
+    HypothesisSummary, JointType, MAX_AUTO_STEPS_PER_COMMAND, Phase, PixelRect, PlanSummary, Progress, RectOp,
+    SelectionStep, StallMemory, SuggestionSummary, Update, ViewCamera, WorldModel, WorldState,
 };
 pub use review::{Review, ReviewStep, review, state_at};
 

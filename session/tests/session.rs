@@ -1,5 +1,5 @@
 //! The world model's state machine, the control lease, retries, the journal and watchers.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 use proptest::prelude::*;
 use surrogate_session::model::MAX_EVENTS;
@@ -625,6 +625,188 @@ proptest! {
         } else {
             prop_assert_eq!(&got.events, &want.events);
             prop_assert_eq!(got.as_ref(), want.as_ref());
+        }
+    }
+}
+
+fn allowed(s: &Session) -> Vec<CommandKind> {
+    s.snapshot().allowed_commands.clone()
+}
+
+#[test]
+fn the_state_says_what_the_supervisor_may_do_now() {
+    use CommandKind as K;
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    let s = sup.s.clone();
+    // Before anything: control, the level, a selection, a new task, the arm by hand.
+    let st = s.snapshot();
+    assert_eq!(
+        st.allowed_commands,
+        [K::TakeControl, K::ReleaseControl, K::SetAutonomy, K::Select, K::NewTask, K::JogJoint, K::StowArm]
+    );
+    assert!(!st.adjustable && !st.frame_frozen);
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::SetAutonomy(AutonomyLevel::Approve)).unwrap();
+    assert!(!allowed(&s).contains(&K::JogJoint), "jogging is for the manual level");
+
+    sup.select_and_let_the_robot_work();
+    let st = s.snapshot();
+    assert_eq!(st.phase, Phase::Previewed);
+    assert_eq!(
+        st.allowed_commands,
+        [
+            K::TakeControl,
+            K::ReleaseControl,
+            K::SetAutonomy,
+            K::NextSuggestion,
+            K::PreviousSuggestion,
+            K::ChooseHypothesis,
+            K::SetAffordance,
+            K::AdjustAxis,
+            K::AdjustGrasp,
+            K::SetGoal,
+            K::ChooseGrasp,
+            K::Preview,
+            K::Execute,
+            K::Cancel,
+            K::NewTask,
+        ]
+    );
+    assert!(st.adjustable && st.frame_frozen);
+
+    sup.cmd(Command::Execute).unwrap();
+    let st = s.snapshot();
+    assert_eq!(st.allowed_commands, [K::TakeControl, K::SetAutonomy, K::Pause, K::Cancel]);
+    assert!(!st.adjustable && !st.frame_frozen, "the views go live while the arm moves");
+
+    sup.cmd(Command::Pause).unwrap();
+    let st = s.snapshot();
+    assert_eq!(
+        st.allowed_commands,
+        [
+            K::TakeControl,
+            K::ReleaseControl,
+            K::SetAutonomy,
+            K::SetAffordance,
+            K::AdjustAxis,
+            K::AdjustGrasp,
+            K::SetGoal,
+            K::Resume,
+            K::Cancel,
+            K::NewTask,
+        ]
+    );
+    assert!(st.adjustable && !st.frame_frozen);
+
+    sup.cmd(Command::Cancel).unwrap();
+    let st = s.snapshot();
+    assert_eq!(
+        st.allowed_commands,
+        [K::TakeControl, K::ReleaseControl, K::SetAutonomy, K::Select, K::NewTask, K::StowArm]
+    );
+    assert!(!st.adjustable && !st.frame_frozen);
+}
+
+#[test]
+fn what_is_allowed_is_the_state_machines_rule_where_a_copy_of_it_would_differ() {
+    use CommandKind as K;
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    let s = sup.s.clone();
+    sup.cmd(Command::TakeControl).unwrap();
+    // Manual: the selection is the segment, but only once it holds points.
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 0 }).unwrap();
+    assert!(!allowed(&s).contains(&K::AcceptSegment));
+    assert!(sup.cmd(Command::AcceptSegment).is_err());
+    s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
+    assert!(allowed(&s).contains(&K::AcceptSegment));
+    sup.cmd(Command::AcceptSegment).unwrap();
+    sup.cmd(Command::SetAffordance(affordance())).unwrap();
+    assert!(s.snapshot().adjustable);
+    assert!(allowed(&s).contains(&K::PlanGrasps));
+    // While the arm stows nothing is planned, but the stow can be cancelled.
+    sup.cmd(Command::StowArm).unwrap();
+    let st = allowed(&s);
+    assert!(!st.contains(&K::PlanGrasps) && !st.contains(&K::StowArm) && !st.contains(&K::JogJoint), "{st:?}");
+    assert!(st.contains(&K::Cancel) && st.contains(&K::AdjustAxis), "{st:?}");
+    assert!(matches!(sup.cmd(Command::PlanGrasps), Err(SessionError::FailedPrecondition { .. })));
+    sup.cmd(Command::Cancel).unwrap();
+    s.update(&Update::Stowed { success: false, reason: "cancelled".into() }).unwrap();
+    assert!(allowed(&s).contains(&K::PlanGrasps));
+    // At the manual level the supervisor picks the grasp: choose_grasp stays listed for his
+    // choice, though the robot's pick is refused.
+    sup.cmd(Command::PlanGrasps).unwrap();
+    s.update(&grasps()).unwrap();
+    assert!(allowed(&s).contains(&K::ChooseGrasp));
+    assert!(matches!(sup.cmd(Command::ChooseGrasp(None)), Err(SessionError::FailedPrecondition { .. })));
+}
+
+#[test]
+fn a_state_read_back_has_what_it_allows_recomputed_and_one_written_before_reads_too() {
+    let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
+    sup.cmd(Command::TakeControl).unwrap();
+    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    let st = sup.s.snapshot();
+    assert!(st.frame_frozen);
+    let mut json = serde_json::to_value(&*st).unwrap();
+    assert_eq!(json["allowed_commands"][0], "take_control");
+    let fields = json.as_object_mut().unwrap();
+    for derived in ["allowed_commands", "adjustable", "frame_frozen"] {
+        fields.remove(derived);
+    }
+    let before: WorldState = serde_json::from_value(json.clone()).unwrap();
+    assert_eq!(before, *st, "a state written before the derived fields existed");
+    let fields = json.as_object_mut().unwrap();
+    fields.insert("allowed_commands".into(), serde_json::json!(["execute"]));
+    fields.insert("adjustable".into(), true.into());
+    fields.insert("frame_frozen".into(), false.into());
+    let claimed: WorldState = serde_json::from_value(json).unwrap();
+    assert_eq!(claimed, *st, "what a state claims is allowed is not taken from it");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    /// Any sequence: a command whose kind the state did not list is refused, and one it listed
+    /// from the client in control is refused only for its arguments; the derived fields agree
+    /// with the rest and survive a round trip through JSON.
+    #[test]
+    fn what_the_state_allows_is_what_the_state_machine_accepts(steps in proptest::collection::vec(
+        prop_oneof![any_command().prop_map(Ok), any_update().prop_map(Err)], 1..60)
+    ) {
+        let s = Session::in_memory();
+        for (i, step) in steps.iter().enumerate() {
+            let before = s.snapshot();
+            match step {
+                Ok(c) => {
+                    let client = if i % 7 == 3 { "bob" } else { "alice" };
+                    let result = s.command(client, &format!("c{i}"), c);
+                    if !before.allowed_commands.contains(&c.kind()) {
+                        prop_assert!(result.is_err(), "step {}: {:?} was not listed in {:?}", i, c, before.phase);
+                    } else if before.controller.as_deref() == Some(client) {
+                        let robot_pick_at_manual =
+                            matches!(c, Command::ChooseGrasp(None)) && before.autonomy == AutonomyLevel::Manual;
+                        match result {
+                            Ok(_) | Err(SessionError::InvalidArgument { .. }) => {}
+                            Err(SessionError::FailedPrecondition { .. }) if robot_pick_at_manual => {}
+                            Err(e) => prop_assert!(false, "step {}: {:?} was listed, refused: {}", i, c, e),
+                        }
+                    }
+                }
+                Err(u) => {
+                    let _ = s.update(u);
+                }
+            }
+            if let Some(auto) = s.next_automatic_step()
+                && matches!(auto, AutoStep::AcceptSegment | AutoStep::Execute)
+            {
+                s.auto_step(auto).unwrap();
+            }
+            let st = s.snapshot();
+            let adjust = [CommandKind::AdjustAxis, CommandKind::AdjustGrasp, CommandKind::SetGoal];
+            prop_assert_eq!(st.adjustable, adjust.iter().all(|k| st.allowed_commands.contains(k)));
+            prop_assert_eq!(st.frame_frozen, st.phase.frame_frozen());
+            let back: WorldState = serde_json::from_str(&serde_json::to_string(&*st).unwrap()).unwrap();
+            prop_assert_eq!(&back, &*st);
         }
     }
 }

@@ -26,7 +26,7 @@ import { Panels, simple } from "./panels";
 import { RobotView } from "./robot";
 import { Commander, calls, closingSession, codeName, clientId, errorText, session, type Action } from "./rpc";
 import { SceneView } from "./scene";
-import { WorldStore, isAdjustable, isFrozenPhase, isTerminal, phaseName } from "./world";
+import { WorldStore, allows, isTerminal, phaseName } from "./world";
 
 // The planner stops the arm 250 ms after the last heartbeat (notes: G1, beat every 50 ms).
 const HEARTBEAT_MS = 50;
@@ -107,7 +107,7 @@ world.onChange((s) => {
 
 function refreshHandles(): void {
   const s = state;
-  const on = !!s && inControl && world.connection.connected && isAdjustable(s.phase);
+  const on = !!s && inControl && world.connection.connected && s.adjustable;
   handles.show(s ? affOf(s.affordance) : null, on);
 }
 
@@ -157,7 +157,7 @@ function updateStats(): void {
 }
 
 function updateFrozen(s: WorldState): void {
-  const want = s.selectionId !== undefined && s.frameId !== undefined && isFrozenPhase(s.phase) ? s.frameId : null;
+  const want = s.selectionId !== undefined && s.frameId !== undefined && s.frameFrozen ? s.frameId : null;
   if (want === frozenWanted) return;
   frozenWanted = want;
   frozenMissing = false;
@@ -223,7 +223,7 @@ async function updateHighlights(s: WorldState): Promise<void> {
 }
 
 function applyHighlightStyle(s: WorldState | null): void {
-  const frozen = !!s && isFrozenPhase(s.phase);
+  const frozen = !!s && s.frameFrozen;
   const seg = colorMode === "segment";
   selectedHL.points.visible = frozen;
   selectedHL.setOpacity(seg ? 0.85 : 0.35);
@@ -361,7 +361,7 @@ bindKeys({
   planGrasps: () => command(simple("plan_grasps")),
   preview: () => command(simple("preview")),
   execute: () => command(simple("execute")),
-  pauseResume: () => command(simple(state?.phase === TaskPhase.PAUSED ? "resume" : "pause")),
+  pauseResume: () => command(simple(state && allows(state, "resume") ? "resume" : "pause")),
   cancel: () => {
     if (drawing.active) return drawing.cancel();
     command(simple("cancel"));

@@ -16,7 +16,7 @@ import { JointKind } from "./gen/surrogate/v1/simulator_pb";
 import { DEG, fmt, fmtVec, pbVec } from "./math";
 import type { Action, CommandOutcome } from "./rpc";
 import type { Connection } from "./world";
-import { changeKey, isAdjustable, isTerminal, phaseName } from "./world";
+import { allows, changeKey, phaseName } from "./world";
 import * as THREE from "three";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => {
@@ -62,49 +62,6 @@ export function parseVec3(s: string): THREE.Vector3 | null {
 
 function vecText(v: { x: number; y: number; z: number } | undefined, digits = 3): string {
   return v ? `${fmt(v.x, digits)}, ${fmt(v.y, digits)}, ${fmt(v.z, digits)}` : "";
-}
-
-/** Which commands make sense in which phase (the session's rules, for enabling buttons). */
-function allowed(cmd: string, s: WorldState): boolean {
-  const p = s.phase;
-  switch (cmd) {
-    case "accept_segment":
-      return p === TaskPhase.SUGGESTED || (p === TaskPhase.SELECTING && s.autonomy === AutonomyLevel.MANUAL);
-    case "fit":
-      return (
-        s.autonomy !== AutonomyLevel.MANUAL && (p === TaskPhase.SEGMENT_ACCEPTED || p === TaskPhase.AFFORDANCE_SET)
-      );
-    case "plan_grasps":
-      return p === TaskPhase.AFFORDANCE_SET || p === TaskPhase.GRASPS_READY || p === TaskPhase.GRASP_CHOSEN;
-    case "preview":
-      return p === TaskPhase.GRASP_CHOSEN || p === TaskPhase.PREVIEWED;
-    case "execute":
-      return p === TaskPhase.PREVIEWED;
-    case "pause":
-      return p === TaskPhase.EXECUTING;
-    case "resume":
-      return p === TaskPhase.PAUSED;
-    case "cancel":
-      return s.stowing || (!isTerminal(p) && p !== TaskPhase.IDLE);
-    case "stow_arm":
-      // The session's rule: no plan prepared or under way, and not stowing already.
-      return (
-        !s.stowing &&
-        ![
-          TaskPhase.GRASP_CHOSEN,
-          TaskPhase.PREVIEWED,
-          TaskPhase.EXECUTING,
-          TaskPhase.PAUSED,
-          TaskPhase.INTERRUPTED,
-        ].includes(p)
-      );
-    case "new_task":
-      return p !== TaskPhase.EXECUTING;
-    case "confirm_resume":
-      return p === TaskPhase.INTERRUPTED;
-    default:
-      return true;
-  }
 }
 
 export interface PanelCallbacks {
@@ -397,7 +354,10 @@ export class Panels {
         sw.style.background = g.reachable
           ? new THREE.Color().setHSL(Math.min(Math.max(g.quality, 0), 1) * 0.33, 0.9, 0.5).getStyle()
           : "#6a6f76";
-        li.append(sw, `q ${fmt(g.quality, 2)} · ${g.reachable ? "reachable" : `unreachable (${g.unreachableReason})`} — ${g.reason}`);
+        li.append(
+          sw,
+          `q ${fmt(g.quality, 2)} · ${g.reachable ? "reachable" : `unreachable (${g.unreachableReason})`} — ${g.reason}`,
+        );
         li.title = "click to choose";
         li.addEventListener("click", () =>
           this.cb.send({ case: "chooseGrasp", value: create(ChooseGraspSchema, { index: i }) }),
@@ -471,13 +431,13 @@ export class Panels {
       .querySelectorAll<HTMLButtonElement | HTMLInputElement | HTMLSelectElement>(".needs-control")
       .forEach((el) => {
         const cmd = el.dataset.cmd;
-        el.disabled = !mine || (cmd !== undefined && !!s && !allowed(cmd, s));
+        el.disabled = !mine || (cmd !== undefined && !!s && !allows(s, cmd));
       });
     const confirm = document.querySelector<HTMLButtonElement>('button[data-cmd="confirm_resume"]')!;
     confirm.hidden = s?.phase !== TaskPhase.INTERRUPTED;
     $<HTMLButtonElement>("take-control").disabled = !ok || this.inControl;
     $<HTMLButtonElement>("release-control").disabled = !mine;
-    const adjustable = !!s && !!s.affordance && isAdjustable(s.phase);
+    const adjustable = !!s && s.adjustable;
     for (const id of [
       "adj-axis-point",
       "adj-axis-dir",

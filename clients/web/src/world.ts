@@ -1,6 +1,6 @@
 // The shared world model as this tab sees it: SessionService.Watch (a snapshot, then every
 // change), reconnecting with backoff when the stream ends; a fresh snapshot replaces the state.
-import { TaskPhase, type WorldState } from "./gen/surrogate/v1/session_pb";
+import { CommandKind, TaskPhase, type WorldState } from "./gen/surrogate/v1/session_pb";
 import { errorText, session, sleep } from "./rpc";
 
 /** A comparable key of some parts of the world state, so a view redraws only when they change
@@ -84,22 +84,13 @@ export function phaseName(p: TaskPhase | undefined): string {
   return (TaskPhase[p] ?? String(p)).replace(/_/g, " ");
 }
 
-/** The phases in which a selection's frame stays frozen in the view. */
-export function isFrozenPhase(p: TaskPhase): boolean {
-  return p >= TaskPhase.SELECTING && p <= TaskPhase.PREVIEWED;
-}
-
 export function isTerminal(p: TaskPhase): boolean {
   return p === TaskPhase.SUCCEEDED || p === TaskPhase.FAILED || p === TaskPhase.CANCELLED;
 }
 
-/** Phases in which the axis, grasp point and force may be adjusted (the session's rules). */
-export function isAdjustable(p: TaskPhase): boolean {
-  return (
-    p === TaskPhase.AFFORDANCE_SET ||
-    p === TaskPhase.GRASPS_READY ||
-    p === TaskPhase.GRASP_CHOSEN ||
-    p === TaskPhase.PREVIEWED ||
-    p === TaskPhase.PAUSED
-  );
+/** Whether the world model accepts the command with this wire name (`accept_segment`, ...) now
+ * from the client in control: the state lists what its own rules allow, so none are copied here. */
+export function allows(s: WorldState, cmd: string): boolean {
+  const kind = CommandKind[cmd.toUpperCase() as keyof typeof CommandKind] as CommandKind | undefined;
+  return kind !== undefined && s.allowedCommands.includes(kind);
 }

@@ -6,7 +6,9 @@
 //! - [`ply`]: PLY point clouds (ascii, binary little/big endian), with
 //!   normals, colours and an organised-grid convention;
 //! - [`tum`]: TUM RGB-D sequences (`rgb.txt`, `depth.txt`, 16-bit depth
-//!   PNGs, `groundtruth.txt`) plus the PNG helpers they use.
+//!   PNGs, `groundtruth.txt`) plus the PNG helpers they use;
+//! - [`recording`]: Surrogate recordings, TUM sequences with part labels, per-frame ground
+//!   truth and the camera description.
 //!
 //! Every reader returns a [`FormatError`] on malformed input instead of
 //! panicking, so files from the outside world can be fed to it directly.
@@ -14,6 +16,7 @@
 mod lzf_codec;
 pub mod pcd;
 pub mod ply;
+pub mod recording;
 pub mod tum;
 
 use std::path::{Path, PathBuf};

@@ -233,6 +233,22 @@ fn validate_times(times: impl Iterator<Item = f64>) -> Result<(), ArticulationEr
     Ok(())
 }
 
+/// Keeps a growing track's work bounded: once `samples` holds twice `cap`, every other sample
+/// goes (the last one stays), so the poses keep spanning the whole motion, whose travelled
+/// angle is what separates the joint types, at half the density.
+pub fn bound_samples(samples: &mut Vec<PoseSample>, cap: usize) {
+    if samples.len() < 2 * cap {
+        return;
+    }
+    let last = samples.len() - 1;
+    let mut i = 0;
+    samples.retain(|_| {
+        let keep = i % 2 == 0 || i == last;
+        i += 1;
+        keep
+    });
+}
+
 /// Classify the joint of a tracked part from its poses (sorted by strictly increasing time).
 ///
 /// Errors only for invalid input: a non-finite time or pose, a non-unit rotation, unsorted
@@ -567,5 +583,33 @@ fn estimate(track: &Track, params: &ArticulationParams) -> JointEstimate {
         fits,
         samples_used: used,
         reason: summary,
+    }
+}
+
+#[cfg(test)]
+mod bound_samples_tests {
+    use super::*;
+
+    fn track(n: usize) -> Vec<PoseSample> {
+        (0..n).map(|i| PoseSample { time_s: i as f64, base_from_part: Isometry3::identity() }).collect()
+    }
+
+    #[test]
+    fn a_short_track_is_kept_whole() {
+        let mut s = track(7);
+        bound_samples(&mut s, 4);
+        assert_eq!(s.len(), 7);
+    }
+
+    #[test]
+    fn a_long_track_keeps_every_other_sample_and_its_end() {
+        let mut s = track(8);
+        bound_samples(&mut s, 4);
+        let times: Vec<f64> = s.iter().map(|p| p.time_s).collect();
+        assert_eq!(times, [0.0, 2.0, 4.0, 6.0, 7.0]);
+        let mut s = track(9);
+        bound_samples(&mut s, 4);
+        let times: Vec<f64> = s.iter().map(|p| p.time_s).collect();
+        assert_eq!(times, [0.0, 2.0, 4.0, 6.0, 8.0]);
     }
 }

@@ -18,8 +18,9 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::error::ServiceError;
-use crate::frames::{Frame, FrameStore, Payload, wire};
+use crate::frames::{Frame, FrameStore, Payload};
 use crate::perception::PerceptionApi;
+use crate::wire::frames as wire;
 
 /// Messages a StreamFrames client may have in flight before the producer
 /// waits (and then skips frames): two, so encoding overlaps sending.
@@ -136,6 +137,7 @@ impl FrameApi {
                 Ok((msg, backend))
             })
             .await
+            .map_err(Status::from)
     }
 }
 

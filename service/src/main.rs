@@ -10,7 +10,6 @@ use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use surrogate_compute::BackendChoice;
 use surrogate_service::frames::DEFAULT_RING_CAPACITY;
-use surrogate_service::recording;
 use surrogate_service::server::{self, ServerConfig};
 use surrogate_service::sources::SourceConfig;
 use surrogate_service::sources::replay::ReplayConfig;
@@ -255,7 +254,7 @@ fn real_main() -> anyhow::Result<()> {
         Command::Sim { command: SimCommand::Record { out, frames, sim } } => {
             let config = sim.config()?;
             let started = Instant::now();
-            recording::record(&out, &config, frames, |done| {
+            surrogate_service::sources::sim::record(&out, &config, frames, |done| {
                 if done % 30 == 0 || done == frames {
                     eprintln!("surrogate: recorded {done}/{frames} frames");
                 }

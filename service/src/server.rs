@@ -27,7 +27,7 @@ use surrogate_proto::v1::simulator_service_server::SimulatorServiceServer;
 use crate::frame_api::FrameApi;
 use crate::frames::{DEFAULT_RING_CAPACITY, FrameStore};
 use crate::perception::{PerceptionApi, ServiceLimits};
-use crate::session_api::SessionApi;
+use crate::session::SessionApi;
 use crate::simulator_api::SimulatorApi;
 use crate::sources::{self, SourceConfig};
 
@@ -161,7 +161,7 @@ pub async fn serve_with_listener(
     };
     let mut session_api = SessionApi::new(world, api.clone(), stop_tx.subscribe()).with_sim(sim_handle.clone());
     if let Some(url) = &config.planner {
-        let link = crate::session_robot::RobotLink::connect_lazy(url)
+        let link = crate::session::RobotLink::connect_lazy(url)
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("the planner address {url}"))?;
         session_api = session_api.with_robot(link);

@@ -14,8 +14,8 @@ use surrogate_sim::{JointTrajectory, Scene, SimError};
 use tonic::{Request, Response, Status};
 
 use crate::error::ServiceError;
-use crate::frames::wire;
 use crate::sources::sim::{IndexedSimError, SimHandle};
+use crate::wire::frames as wire;
 
 /// The service implementation; cheap to clone.
 #[derive(Debug, Clone)]

@@ -8,10 +8,10 @@ use surrogate_proto::v1::{
     FrameContent, FrameView, GetFrameRequest, GetFrameSourceRequest, GetSceneRequest, JointAnimation, JointTarget,
     JointTrajectory, LinearMotion, SetJointsRequest, StreamFramesRequest, frame_view, joint_trajectory,
 };
-use surrogate_service::recording;
 use surrogate_service::server::ServerConfig;
 use surrogate_service::sources::SourceConfig;
 use surrogate_service::sources::replay::ReplayConfig;
+use surrogate_service::sources::sim::record;
 use surrogate_service::sources::sim::{SimConfig, SimHandle};
 use surrogate_tests::{CLOUDS_DIR, TestServer, request};
 use tokio_stream::StreamExt as _;
@@ -200,7 +200,7 @@ async fn a_recording_replays_bit_identically_to_what_the_simulator_rendered() ->
     let rec = dir.path().join("rec");
     let mut config = sim_config(30.0);
     config.script = "lever=linear:0:0.6:0.2,drawer=sine:0.1:0.05:0.5".parse()?;
-    recording::record(&rec, &config, FRAMES, |_| {})?;
+    record(&rec, &config, FRAMES, |_| {})?;
     for f in ["rgb.txt", "depth.txt", "labels.txt", "truth.jsonl", "groundtruth.txt", "surrogate.json"] {
         assert!(rec.join(f).is_file(), "{f} missing");
     }
@@ -300,7 +300,7 @@ async fn a_ply_cloud_and_a_plain_tum_folder_replay_through_the_same_path() -> an
 
     // A TUM folder without our metadata: Kinect default intrinsics, no labels or truth.
     let rec = dir.path().join("rec");
-    recording::record(&rec, &sim_config(30.0), 3, |_| {})?;
+    record(&rec, &sim_config(30.0), 3, |_| {})?;
     for extra in ["surrogate.json", "truth.jsonl"] {
         std::fs::remove_file(rec.join(extra))?;
     }

@@ -9,8 +9,6 @@
 //! without bound, so memory is capped by the ring and the channel, however
 //! slow the clients are.
 
-pub mod wire;
-
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};

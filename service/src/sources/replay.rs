@@ -14,9 +14,9 @@ use surrogate_formats::tum::{TumOptions, TumSequence};
 use surrogate_sim::FrameTruth;
 use tokio::sync::watch;
 
-use crate::frames::wire::isometry_of_pose;
 use crate::frames::{Frame, FrameStore, Payload};
-use crate::recording::{self, RecordingMeta};
+use crate::wire::frames::isometry_of_pose;
+use surrogate_formats::recording::{self, RecordingMeta};
 
 /// Settings of file replay.
 #[derive(Debug, Clone)]
@@ -89,7 +89,7 @@ pub fn open(config: &ReplayConfig) -> anyhow::Result<Replay> {
     }
     Ok(Replay::Cloud(Box::new(Frame {
         id: 0,
-        timestamp: crate::frames::wire::now_timestamp(),
+        timestamp: crate::wire::frames::now_timestamp(),
         source,
         sequence: 0,
         payload: Payload::Cloud { cloud, rgb },
@@ -116,7 +116,7 @@ fn open_sequence(dir: &Path, config: &ReplayConfig) -> anyhow::Result<SequenceRe
     // TUM's own folders carry no intrinsics; the Kinect default is what TUM
     // documents for its raw depth ("ROS default").
     let intrinsics =
-        meta.as_ref().map_or(Intrinsics::KINECT_640X480, |m| crate::frames::wire::intrinsics_of(&m.camera));
+        meta.as_ref().map_or(Intrinsics::KINECT_640X480, |m| crate::wire::frames::intrinsics_of(&m.camera));
     intrinsics.validate().with_context(|| format!("{}: camera intrinsics", dir.display()))?;
     Ok(SequenceReplay { dir: dir.to_path_buf(), sequence, meta, truth, intrinsics })
 }

@@ -1,14 +1,18 @@
 //! The simulated busy box as a frame source: renders the scene at a fixed
 //! rate and ingests each frame, with ground truth, into the store. Simulated
 //! time is `frame_index / rate_hz`, not the wall clock, so a run is
-//! reproducible for a seed even when rendering falls behind.
+//! reproducible for a seed even when rendering falls behind. [`record`] renders the same
+//! frames into a recording instead.
 
+use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
+use anyhow::Context as _;
 use surrogate_compute::DepthImage;
+use surrogate_formats::recording::{self, RecordingMeta, RecordingWriter};
 use surrogate_sim::{
-    JointTrajectory, LabelInfo, NoiseModel, RenderedFrame, Renderer, Scene, Script, SimError, VirtualKinect,
+    JointTrajectory, LabelInfo, NoiseModel, Pose, RenderedFrame, Renderer, Scene, Script, SimError, VirtualKinect,
 };
 use tokio::sync::watch;
 
@@ -219,11 +223,11 @@ fn unique_name<T>(entries: &[(String, T)], index: usize) -> Result<(), IndexedSi
 
 /// A rendered frame as a store frame.
 pub fn frame_from_render(r: RenderedFrame, camera: &VirtualKinect, source: Arc<str>) -> Frame {
-    let intrinsics = crate::frames::wire::intrinsics_of(&camera.intrinsics);
+    let intrinsics = crate::wire::frames::intrinsics_of(&camera.intrinsics);
     let depth_is_mm = super::depth_is_whole_mm(&r.depth_m);
     Frame {
         id: 0,
-        timestamp: crate::frames::wire::now_timestamp(),
+        timestamp: crate::wire::frames::now_timestamp(),
         source,
         sequence: r.truth.frame_index,
         payload: Payload::Rgbd {
@@ -263,4 +267,38 @@ pub async fn run(sim: Arc<SimHandle>, store: Arc<FrameStore>, mut stop: watch::R
         };
         store.ingest(frame_from_render(rendered, sim.camera(), Arc::clone(&source)));
     }
+}
+
+/// Renders `frames` frames of the simulator configured by `config` (from t = 0, deterministic)
+/// into a recording at `dir`, which must not exist or be empty. `progress` is called after
+/// each frame.
+pub fn record(dir: &Path, config: &SimConfig, frames: u64, mut progress: impl FnMut(u64)) -> anyhow::Result<()> {
+    if frames == 0 {
+        anyhow::bail!("--frames must be > 0");
+    }
+    let sim = SimHandle::new(config).context("configuring the simulator")?;
+    let mut writer =
+        RecordingWriter::create(dir).with_context(|| format!("creating the recording {}", dir.display()))?;
+    for i in 0..frames {
+        let f = sim.step();
+        writer
+            .write_frame(&f.truth, f.width, f.height, &f.depth_m, &f.rgb, &f.labels)
+            .with_context(|| format!("writing frame {i} to {}", dir.display()))?;
+        progress(i + 1);
+    }
+    let meta = RecordingMeta {
+        format: recording::FORMAT.into(),
+        camera: sim.camera().intrinsics,
+        base_from_camera: Pose::from(&sim.camera().base_from_camera),
+        depth_units_per_metre: recording::DEPTH_UNITS_PER_METRE,
+        seed: config.seed,
+        random_layout: config.random_layout,
+        tasks_layout: config.tasks_layout,
+        rate_hz: config.rate_hz,
+        script: config.script.clone(),
+        labels: sim.labels().to_vec(),
+        frames,
+    };
+    writer.finish(&meta).with_context(|| format!("finishing the recording {}", dir.display()))?;
+    Ok(())
 }

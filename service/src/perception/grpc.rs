@@ -1,10 +1,10 @@
-//! `surrogate.v1.PerceptionService` over the compute engine. Each handler
-//! validates its request at the edge (`surrogate_proto::convert`), then runs
-//! decoding and kernels on the blocking pool: kernel calls block (the GPU
-//! backend waits on the device) and must never run on a tokio worker.
+//! `surrogate.v1.PerceptionService`'s handlers. Each validates its request at the edge
+//! (`surrogate_proto::convert`, [`crate::wire::perception`]), then runs decoding and kernels on
+//! the blocking pool: kernel calls block (the GPU backend waits on the device) and must never
+//! run on a tokio worker.
 
-use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::pin::Pin;
+use std::time::Instant;
 
 use nalgebra::Isometry3;
 use surrogate_compute::icp::{Association, IcpMethod as CIcpMethod, IcpParams, IcpTarget, StopReason};
@@ -19,119 +19,16 @@ use surrogate_proto::v1::{
     FitJointModelResponse, FitPlanesRequest, FitPlanesResponse, GetInfoRequest, GetInfoResponse, IcpAssociation,
     IcpMethod, IcpStopReason, Limits, RegisterCloudsRequest, RegisterCloudsResponse, SelectRequest, SelectResponse,
     StepSuggestionRequest, StepSuggestionResponse, SuggestSegmentsRequest, SuggestSegmentsResponse,
-    TrackSegmentRequest, UnprojectDepthRequest, UnprojectDepthResponse,
+    TrackSegmentRequest, TrackUpdate, UnprojectDepthRequest, UnprojectDepthResponse,
 };
-use tokio::sync::Semaphore;
+use tokio_stream::{Stream, StreamExt as _};
 use tonic::{Request, Response, Status};
 
-use crate::affordance::{self, Sessions};
+use super::{PerceptionApi, defaults};
 use crate::error::ServiceError;
-use crate::frames::FrameStore;
+use crate::wire::perception as pw;
 
-/// Defaults for proto3 zero values, as documented in perception_service.proto.
-pub mod defaults {
-    pub const MAX_ITERATIONS: u32 = 50;
-    pub const MAX_CORRESPONDENCE_DISTANCE_M: f32 = 0.05;
-    pub const TRANSLATION_EPSILON_M: f64 = 1e-4;
-    pub const ROTATION_EPSILON_RAD: f64 = 1e-4;
-    pub const DISTANCE_THRESHOLD_M: f32 = 0.01;
-    pub const MAX_PLANES: u32 = 1;
-    /// k of the k-nearest-neighbour normals estimated for unorganised targets.
-    pub const NORMAL_K: usize = 20;
-}
-
-/// Limits the service reports in GetInfo; the server enforces the message
-/// size and timeout, the engine the rest.
-#[derive(Debug, Clone, Copy)]
-pub struct ServiceLimits {
-    pub max_message_bytes: usize,
-    pub request_timeout: Duration,
-}
-
-/// The service implementation; cheap to clone.
-#[derive(Debug, Clone)]
-pub struct PerceptionApi {
-    engine: Engine,
-    limits: ServiceLimits,
-    /// Where Select takes its frames from (None: stateless calls only).
-    frames: Option<Arc<FrameStore>>,
-    /// The supervisors' selections.
-    sessions: Arc<Sessions>,
-    /// Bounds the kernel jobs running at once. A job whose client gave up
-    /// keeps its permit until it finishes (blocking work cannot be cancelled),
-    /// so abandoned requests cannot pile up unboundedly.
-    permits: Arc<Semaphore>,
-}
-
-impl PerceptionApi {
-    pub fn new(engine: Engine, limits: ServiceLimits, max_concurrent_kernels: usize) -> Self {
-        Self {
-            engine,
-            limits,
-            frames: None,
-            sessions: Arc::new(Sessions::default()),
-            permits: Arc::new(Semaphore::new(max_concurrent_kernels.max(1))),
-        }
-    }
-
-    /// Take frames for selections and tracking from `store`.
-    pub fn with_frames(mut self, store: Arc<FrameStore>) -> Self {
-        self.frames = Some(store);
-        self
-    }
-
-    pub(crate) fn frames(&self) -> Result<&Arc<FrameStore>, ServiceError> {
-        self.frames.as_ref().ok_or_else(|| ServiceError::FailedPrecondition("the service has no frame source".into()))
-    }
-
-    pub(crate) fn sessions(&self) -> &Arc<Sessions> {
-        &self.sessions
-    }
-
-    pub fn engine(&self) -> &Engine {
-        &self.engine
-    }
-
-    pub fn limits(&self) -> ServiceLimits {
-        self.limits
-    }
-
-    /// Run `f` with a clone of the engine on the blocking pool, within the
-    /// server's deadline. The deadline is enforced here rather than by the
-    /// server for every route, because streaming calls (PushFrames) stay
-    /// open far longer than any one request; a shorter client deadline
-    /// (`grpc-timeout`) still applies to every call.
-    pub(crate) async fn blocking<T, F>(&self, f: F) -> Result<T, Status>
-    where
-        T: Send + 'static,
-        F: FnOnce(Engine) -> Result<T, ServiceError> + Send + 'static,
-    {
-        let deadline = self.limits.request_timeout;
-        let run = async {
-            let permit =
-                Arc::clone(&self.permits).acquire_owned().await.map_err(|e| ServiceError::Task(e.to_string()))?;
-            let engine = self.engine.clone();
-            let joined = tokio::task::spawn_blocking(move || {
-                let _permit = permit;
-                f(engine)
-            })
-            .await;
-            match joined {
-                Ok(r) => r.map_err(Status::from),
-                Err(e) if e.is_panic() => Err(ServiceError::Task("a kernel panicked".into()).into()),
-                Err(e) => Err(ServiceError::Task(e.to_string()).into()),
-            }
-        };
-        match tokio::time::timeout(deadline, run).await {
-            Ok(r) => r,
-            Err(_) => Err(ServiceError::DeadlineExceeded(format!(
-                "the server's deadline of {} ms passed",
-                deadline.as_millis()
-            ))
-            .into()),
-        }
-    }
-}
+pub type TrackStream = Pin<Box<dyn Stream<Item = Result<TrackUpdate, Status>> + Send>>;
 
 fn elapsed_ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
@@ -143,7 +40,7 @@ const CLOUD_RENAMES: &[(&str, &str)] = &[("points", "cloud")];
 #[tonic::async_trait]
 impl PerceptionService for PerceptionApi {
     async fn get_info(&self, _req: Request<GetInfoRequest>) -> Result<Response<GetInfoResponse>, Status> {
-        let s = self.engine.status();
+        let s = self.engine().status();
         let kind = match s.active.kind {
             CKind::Cpu => BackendKind::Cpu,
             CKind::Gpu => BackendKind::Gpu,
@@ -163,12 +60,12 @@ impl PerceptionService for PerceptionApi {
             gpu_lost_reason: s.gpu_lost_reason.unwrap_or_default(),
             service_version: env!("CARGO_PKG_VERSION").into(),
             limits: Some(Limits {
-                max_message_bytes: self.limits.max_message_bytes as u64,
+                max_message_bytes: self.limits().max_message_bytes as u64,
                 max_points: MAX_POINTS,
                 max_hypotheses: ransac::MAX_HYPOTHESES,
                 max_planes: 64,
                 max_icp_iterations: 1000,
-                request_timeout_ms: self.limits.request_timeout.as_millis() as u64,
+                request_timeout_ms: self.limits().request_timeout.as_millis() as u64,
             }),
         }))
     }
@@ -194,6 +91,7 @@ impl PerceptionService for PerceptionApi {
         })
         .await
         .map(Response::new)
+        .map_err(Status::from)
     }
 
     async fn downsample(&self, req: Request<DownsampleRequest>) -> Result<Response<DownsampleResponse>, Status> {
@@ -224,6 +122,7 @@ impl PerceptionService for PerceptionApi {
         })
         .await
         .map(Response::new)
+        .map_err(Status::from)
     }
 
     async fn register_clouds(
@@ -231,7 +130,7 @@ impl PerceptionService for PerceptionApi {
         req: Request<RegisterCloudsRequest>,
     ) -> Result<Response<RegisterCloudsResponse>, Status> {
         let req = req.into_inner();
-        self.blocking(move |engine| register(&engine, &req)).await.map(Response::new)
+        self.blocking(move |engine| register(&engine, &req)).await.map(Response::new).map_err(Status::from)
     }
 
     async fn fit_planes(&self, req: Request<FitPlanesRequest>) -> Result<Response<FitPlanesResponse>, Status> {
@@ -265,40 +164,59 @@ impl PerceptionService for PerceptionApi {
         })
         .await
         .map(Response::new)
+        .map_err(Status::from)
     }
 
     async fn select(&self, req: Request<SelectRequest>) -> Result<Response<SelectResponse>, Status> {
-        affordance::select(self, req.into_inner()).await.map(Response::new)
+        let req = req.into_inner();
+        let op = pw::decode_select_op(req.op)?;
+        let rect = pw::decode_rect(req.rect.as_ref(), op)?;
+        let view = req.view.as_ref().map(pw::decode_select_view).transpose()?;
+        let outcome = PerceptionApi::select(self, req.selection_id, req.frame_id, op, rect, view).await?;
+        Ok(Response::new(pw::encode_select(&outcome)))
     }
 
     async fn suggest_segments(
         &self,
         req: Request<SuggestSegmentsRequest>,
     ) -> Result<Response<SuggestSegmentsResponse>, Status> {
-        affordance::suggest_segments(self, req.into_inner()).await.map(Response::new)
+        let req = req.into_inner();
+        let outcome = PerceptionApi::suggest_segments(self, req.selection_id, pw::decode_suggest_params(&req)).await?;
+        Ok(Response::new(pw::encode_suggestions(&outcome)))
     }
 
     async fn step_suggestion(
         &self,
         req: Request<StepSuggestionRequest>,
     ) -> Result<Response<StepSuggestionResponse>, Status> {
-        affordance::step_suggestion(self, req.into_inner()).map(Response::new).map_err(Status::from)
+        let req = req.into_inner();
+        let outcome = PerceptionApi::step_suggestion(self, req.selection_id, req.step)?;
+        Ok(Response::new(pw::encode_step(&outcome)))
     }
 
     async fn fit_joint_model(
         &self,
         req: Request<FitJointModelRequest>,
     ) -> Result<Response<FitJointModelResponse>, Status> {
-        affordance::fit_joint_model(self, req.into_inner()).await.map(Response::new)
+        let req = req.into_inner();
+        self.sessions().get(req.selection_id)?;
+        let method = pw::decode_circle_method(req.circle_method)?;
+        let outcome = PerceptionApi::fit_joint_model(self, req.selection_id, req.use_selection, method).await?;
+        Ok(Response::new(pw::encode_fit(&outcome)))
     }
 
-    type TrackSegmentStream = affordance::TrackStream;
+    type TrackSegmentStream = TrackStream;
 
     async fn track_segment(
         &self,
         req: Request<TrackSegmentRequest>,
     ) -> Result<Response<Self::TrackSegmentStream>, Status> {
-        affordance::track_segment(self, req.into_inner()).await.map(Response::new)
+        let req = req.into_inner();
+        self.sessions().get(req.selection_id)?;
+        let track = pw::decode_track_request(&req)?;
+        let events = PerceptionApi::track_segment(self, track).await?;
+        let updates = events.map(|e| e.map(|e| pw::encode_track_event(&e)).map_err(Status::from));
+        Ok(Response::new(Box::pin(updates)))
     }
 }
 

@@ -13,7 +13,7 @@ use surrogate_proto::v1::{
     PointFieldDatatype, RgbdFrame,
 };
 
-use super::{Frame, Payload};
+use crate::frames::{Frame, Payload};
 
 type Result<T> = std::result::Result<T, ConversionError>;
 
@@ -366,4 +366,9 @@ pub fn encode_truth(t: &surrogate_sim::FrameTruth) -> pb::SimTruth {
         time_s: t.time_s,
         mechanisms: t.mechanisms.iter().map(encode_mechanism).collect(),
     }
+}
+
+/// A point as the wire's float32 clouds carry it.
+pub fn wire_point(p: &nalgebra::Point3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
 }

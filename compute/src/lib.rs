@@ -8,11 +8,11 @@
 //! [`ransac`] and [`icp`], so the backends agree by construction wherever the
 //! hardware does not differ.
 
-// `!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0`
-// would let through.
-#![allow(clippy::neg_cmp_op_on_partial_ord)]
-// Index loops keep the CPU twins comparable, line by line, to the WGSL.
-#![allow(clippy::needless_range_loop)]
+#![expect(
+    clippy::neg_cmp_op_on_partial_ord,
+    reason = "`!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0` would let through"
+)]
+#![expect(clippy::needless_range_loop, reason = "index loops keep the CPU twins comparable, line by line, to the WGSL")]
 
 pub mod backend;
 pub mod cpu;

@@ -3,7 +3,11 @@
 //! geometry, brute-force references, and PCL's own expected results on its
 //! real test clouds.
 
-#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+#![expect(
+    clippy::neg_cmp_op_on_partial_ord,
+    clippy::needless_range_loop,
+    reason = "the checks mirror the kernels' NaN-rejecting comparisons and index loops"
+)]
 
 mod common;
 

@@ -414,7 +414,7 @@ fn true_hits(f: &SimFrame, pixels: &[u32]) -> Vec<Option<(Vector3<f64>, Vector3<
 
 /// Splits pixels into flat faces (true normals within 10 degrees), largest first; each face
 /// with its normal and plane offset (base frame) and every hit of `pixels`.
-#[allow(clippy::type_complexity)]
+#[expect(clippy::type_complexity, reason = "a test helper's tuple of faces and hits")]
 fn faces_with_planes(f: &SimFrame, pixels: &[u32]) -> (Vec<(Vector3<f64>, f64, Vec<u32>)>, Vec<(u32, Vector3<f64>)>) {
     let hits = true_hits(f, pixels);
     let mut reps: Vec<(Vector3<f64>, f64, Vec<u32>)> = Vec::new();

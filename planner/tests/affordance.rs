@@ -1,6 +1,6 @@
 //! Affordance trajectories: revolute arcs and prismatic lines by IK, continuous, exact at every
 //! waypoint, signed by the force, with the reachable fraction; bad input rejected.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 use nalgebra::{Point3, Unit, Vector3};
 use surrogate_planner::Planner;

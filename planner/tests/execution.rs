@@ -1,7 +1,7 @@
 //! The executor on tokio's paused clock: following, 100 Hz joint states, pause/resume/cancel,
 //! the heartbeat watchdog (no stop at 240 ms, stopping within one tick after 250 ms, no resume on
 //! a returning heartbeat), controlled deceleration, and a held mechanism following the tool.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

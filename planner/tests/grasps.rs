@@ -2,7 +2,7 @@
 //! only the faces a head camera sees): the top-ranked grasp is checked analytically against the
 //! true solid (no finger or palm inside it, both pads at its surface with the part between
 //! them), and on the simulated busy box's graspable parts.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 mod common;
 

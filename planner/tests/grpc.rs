@@ -2,7 +2,7 @@
 //! answered INVALID_ARGUMENT naming the field, plan -> execute (streamed) with heartbeats and
 //! joint states, and an affordance preview executed while a fake SimulatorService (also on
 //! 127.0.0.1:0) receives the held mechanism's joint values.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 mod common;
 

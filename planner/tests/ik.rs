@@ -1,6 +1,6 @@
 //! IK accuracy on reachable poses of the PR2 right arm (fixed seeds), limits respected,
 //! determinism, and rejection of bad seeds.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;

@@ -1,7 +1,7 @@
 //! URDF parsing and forward kinematics against the reference values of the real PR2, Panda and
 //! UR5 files (tests/data/README.md), our PR2 model against the real one, and Jacobians against
 //! finite differences.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 #![allow(clippy::approx_constant, reason = "reference values as the data README prints them")]
 
 use nalgebra::{Isometry3, Matrix3};

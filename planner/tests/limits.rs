@@ -1,7 +1,7 @@
 //! Property tests: every trajectory point the planner emits (time parameterisation and the
 //! executor's commands under random pause/resume/heartbeat loss) is inside the joint position
 //! and velocity limits.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 #![allow(clippy::needless_range_loop, reason = "joint-indexed comparisons read clearer")]
 
 use std::time::Duration;

@@ -1,7 +1,7 @@
 //! Collision checking and RRT-Connect in the simulated busy box: conservative distance field,
 //! table and self-collision detected, seeded plans to pre-grasp poses collision-free (checked
 //! densely) and timed within the limits.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 mod common;
 

@@ -9,7 +9,7 @@ pub mod convert;
 pub mod surrogate {
     pub mod v1 {
         #![allow(missing_debug_implementations, reason = "generated code")]
-        #![allow(clippy::all, reason = "generated code")]
+        #![allow(clippy::all, clippy::allow_attributes_without_reason, reason = "generated code")]
         tonic::include_proto!("surrogate.v1");
     }
 }

@@ -283,7 +283,7 @@ impl Renderer {
         (r.u0 < r.u1 && r.v0 < r.v1).then_some(r)
     }
 
-    #[allow(clippy::too_many_arguments)]
+    #[expect(clippy::too_many_arguments, reason = "a ray-cast kernel over the scene's plain arrays")]
     fn geometry_row(
         &self,
         v: usize,
@@ -358,7 +358,7 @@ impl Renderer {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
+    #[expect(clippy::too_many_arguments, reason = "one row of the noise model over the frame's plain arrays")]
     fn noise_row(
         &self,
         v: usize,

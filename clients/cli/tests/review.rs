@@ -1,6 +1,6 @@
 //! `surrogate-cli review` on a journal written by a real session: the binary itself, run
 //! as an operator would after a task.
-#![allow(clippy::unwrap_used)]
+#![expect(clippy::unwrap_used, reason = "tests")]
 
 use std::process::Command as Process;
 

@@ -1,7 +1,7 @@
 //! Backends and data shared by the conformance tests. Every case is written
 //! once, taking `&dyn Kernels`, and instantiated for each backend.
 
-#![allow(dead_code)]
+#![allow(dead_code, reason = "shared by test binaries that each use a part of it")]
 
 use std::sync::OnceLock;
 

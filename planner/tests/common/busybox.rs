@@ -1,7 +1,7 @@
 //! The simulated busy box as the planner sees it: a rendered Kinect frame unprojected into
 //! `base_link` (the simulator's world frame), the table plane from the scene's parameters, and
 //! segments by ground-truth label. Shared by tests and examples.
-#![allow(dead_code)]
+#![allow(dead_code, reason = "shared by test binaries that each use a part of it")]
 
 use nalgebra::{Point3, Vector3};
 use surrogate_planner::collision::TablePlane;

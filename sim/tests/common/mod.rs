@@ -1,5 +1,5 @@
 //! Helpers shared by the integration tests.
-#![allow(dead_code)]
+#![allow(dead_code, reason = "shared by test binaries that each use a part of it")]
 
 use nalgebra::{Point3, Vector3};
 use surrogate_sim::{NoiseModel, RenderedFrame, Renderer, Scene, VirtualKinect};

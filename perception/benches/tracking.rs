@@ -1,7 +1,7 @@
 //! Per-frame tracking cost on 640x480 simulated frames, CPU backend, the way the service's
 //! TrackSegment runs it: `update_with_roi_normals` (normals around the predicted footprint,
 //! then ICP). The rate case is the drawer sliding at 5 cm/s: its front and sides at ~1 m are a
-//! ~7k point segment (the 5k-20k range), thinned to 2000 model points. The lever
+//! ~7k point segment (the rate target's 5k-20k range), thinned to 2000 model points. The lever
 //! turning at 30 deg/s (1.7k points, the accuracy case) is measured beside it.
 //!
 //! `cargo bench -p surrogate-perception --bench tracking`

@@ -1,4 +1,5 @@
-//! Joint estimation from motion (design note section 3; Sturm, Stachniss & Burgard, JAIR 2011).
+//! Joint estimation from motion (docs/design.md, Joint from motion; Sturm, Stachniss & Burgard,
+//! JAIR 2011).
 //!
 //! Input: the tracked 6-DoF poses of one moving part, `base_from_part` per frame (from ICP), or
 //! only its centroid trace. Output: rigid / prismatic / revolute / unknown, with the axis in the

@@ -1,4 +1,4 @@
-//! Joint models from image edges lifted into 3D (thesis section 3.4, design note section 3).
+//! Joint models from image edges lifted into 3D (thesis section 3.4; docs/design.md, Circle fits).
 //!
 //! The pipeline, all in the camera frame (metres, radians):
 //! 0. [`lift_segment_edges`] / [`fit_segment`]: the edge pixels near a segment, each with

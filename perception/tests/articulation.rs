@@ -1,6 +1,6 @@
-//! Joint estimation from motion: accuracy batches mirroring the targets, robustness,
-//! and the API's contracts. Every batch is seeded; the measured figures are printed
-//! (`cargo test -p surrogate-perception --test articulation -- --nocapture`).
+//! Joint estimation from motion: accuracy batches mirroring the targets (README, Perception on
+//! a selection), robustness, and the API's contracts. Every batch is seeded; the measured
+//! figures are printed (`cargo test -p surrogate-perception --test articulation -- --nocapture`).
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};

@@ -53,7 +53,8 @@ fn mls_has_the_kasa_centre_and_the_mean_distance_radius() {
 
 #[test]
 fn short_noisy_arcs_hyper_lm_beats_mls_and_kasa() {
-    // Design note: R = 0.15 m, 60 degree arc, 2 mm noise: MLS about 13 mm, Hyper/Taubin 3-4x better.
+    // docs/design.md, Circle fits: R = 0.15 m, 60 degree arc, 2 mm noise: MLS about 13 mm,
+    // Hyper/Taubin 3-4x better.
     const SEEDS: u64 = 200;
     let (radius, span, noise) = (0.15, 60_f64.to_radians(), 0.002);
     let mut errors: Vec<Vec<f64>> = vec![Vec::new(); 6];
@@ -184,8 +185,8 @@ fn report(label: &str, name: &str, r: &[f64], a: &[f64]) {
     );
 }
 
-/// Accuracy targets (issue item 3) on arcs with `span_deg` visible; returns the own-plane and
-/// MLS figures for comparison.
+/// Accuracy targets (README, Perception on a selection) on arcs with `span_deg` visible;
+/// returns the own-plane and MLS figures for comparison.
 fn check_wheel_targets(label: &str, span_deg: (f64, f64)) -> (f64, f64) {
     let hyper = CircleMethod::HyperLm;
     let (r_given, a_given, _) = wheel_errors(span_deg, hyper, |s, rng| PlaneChoice::Given(segment_plane(s, rng)));

@@ -1,8 +1,8 @@
 //! Joint models fitted from Canny edges on the simulated busy box, through the whole
 //! pipeline the service runs: rough rectangle, best segment suggestion, edges near it lifted
-//! into 3D, chains, fits. Issue 4's targets: for wheels and valves at about 1 m with at least
-//! 60 degrees of rim visible, median radius error at most 5 mm and median axis error at most
-//! 3 degrees; lever and flap hinge axes within 5 degrees.
+//! into 3D, chains, fits. The targets (README, Perception on a selection): for wheels and
+//! valves at about 1 m with at least 60 degrees of rim visible, median radius error at most
+//! 5 mm and median axis error at most 3 degrees; lever and flap hinge axes within 5 degrees.
 //!
 //! The radius is compared with the rim's nearer silhouette circle: Canny finds the tube's
 //! outer and inner outlines (rim radius plus or minus the tube radius), not its centreline.
@@ -191,7 +191,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 fig.wheel_radius_mm.push(radius_err);
                 fig.wheel_offset_mm.push(offset_mm);
             } else {
-                // Where the line lies is not one of the issue's figures, but an arc about the
+                // Where the line lies is not one of the target figures, but an arc about the
                 // wrong edge fails however well its direction agrees.
                 let offset_mm = off_axis_mm(point, &origin_cam.coords, &axis_cam);
                 println!(
@@ -287,7 +287,7 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(median(&fig.wheel_radius_mm) <= 5.0, "median wheel radius error {:.1} mm", median(&fig.wheel_radius_mm));
     // Every wheel's best revolute hypothesis is a circle, not a straight edge taken for a hinge.
     assert!(fig.wheel_radius_mm.iter().all(|r| r.is_finite()), "a wheel fitted without a circle");
-    // Not one of the issue's figures, but a wheel turned about a centre off its axis falls
+    // Not one of the target figures, but a wheel turned about a centre off its axis falls
     // short (the tasks' valve turned 0.87 of its goal about one 19 mm off): 1.0 mm at the time
     // of writing, 5.2 mm when the centre came from a ring through the rim's seen surface.
     assert!(

@@ -30,7 +30,7 @@ use crate::trajectory::Trajectory;
 
 /// Control period (100 Hz).
 pub const TICK: Duration = Duration::from_millis(10);
-/// A heartbeat this old stops the robot (reliability goal G1).
+/// A heartbeat this old stops the robot (docs/reliability.md, Heartbeat and controlled stop).
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(250);
 /// Shortest ramp of the trajectory rate, seconds.
 const MIN_RAMP_S: f64 = 0.05;

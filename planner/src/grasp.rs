@@ -48,8 +48,8 @@ pub struct GripperGeometry {
 }
 
 impl GripperGeometry {
-    /// The PR2 gripper (pr2_facts: 0.09 m opening; fingertips 0.168-0.18 m ahead of the wrist,
-    /// palm face about 0.08 m ahead of it).
+    /// The PR2 gripper (docs/pr2.md, Gripper: 0.09 m opening; fingertips 0.168-0.18 m ahead of
+    /// the wrist, palm face about 0.08 m ahead of it).
     pub fn pr2() -> Self {
         GripperGeometry {
             max_opening_m: 0.09,

@@ -154,7 +154,7 @@ fn our_pr2_matches_the_facts_and_the_real_file() {
         [0.583577, 0.102413, 0.977005],
         [[0.119938, 0.250382, -0.960689], [-0.792657, 0.606788, 0.059185], [0.597754, 0.754398, 0.271244]],
     );
-    // The Kinect optical frame at all-zero joints (pr2_facts).
+    // The Kinect optical frame at all-zero joints (docs/pr2.md, Reference poses).
     let cam = Chain::new(&ours, "base_link", "head_mount_kinect_rgb_optical_frame", &ChainOptions::default()).unwrap();
     let t = cam.fk(&vec![0.0; cam.dof()]);
     let p = t.translation.vector;

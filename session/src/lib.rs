@@ -1,4 +1,4 @@
-//! Surrogate's shared world model (design note section 2; thesis 3.5-3.7).
+//! Surrogate's shared world model (docs/design.md, Architecture; thesis 3.5-3.7).
 //!
 //! - [`model`]: the task's state, the supervisor's [`Command`]s and the robot's [`Update`]s,
 //!   the state machine between them, autonomy levels and the control lease.

@@ -19,7 +19,7 @@ use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 use tonic_health::pb::health_client::HealthClient;
 
-/// Where the PCD test clouds live (filled from the shared research data).
+/// Where the PCD test clouds live (PCL's test clouds; provenance in `data/clouds/README.md`).
 pub const CLOUDS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/clouds/");
 
 /// Deadline the tests put on every call: generous for lavapipe and debug

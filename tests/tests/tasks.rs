@@ -64,7 +64,7 @@ async fn every_task_succeeds_at_the_approve_and_manual_levels() {
     reports.push(teleop);
     surrogate_cli::tasks::print_table(&reports);
     for r in &reports {
-        // The bound: at most 6 supervisor commands from selection to execution.
+        // The target: at most 6 supervisor commands from selection to execution.
         assert_success(r, (r.mode == "approve").then_some(6));
     }
     // Manual takes more of the supervisor than approving what the robot prepared.

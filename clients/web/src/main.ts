@@ -28,7 +28,8 @@ import { Commander, calls, closingSession, codeName, clientId, errorText, sessio
 import { SceneView } from "./scene";
 import { WorldStore, allows, isTerminal, phaseName } from "./world";
 
-// The planner stops the arm 250 ms after the last heartbeat (notes: G1, beat every 50 ms).
+// The planner stops the arm 250 ms after the last heartbeat; beat every 50 ms
+// (docs/reliability.md, Heartbeat and controlled stop).
 const HEARTBEAT_MS = 50;
 
 const id = clientId();

@@ -1,5 +1,5 @@
 // Shared by the GUI tests: the browser (headless Chromium through playwright-core, launched
-// as /work/shared/notes/grpcweb.md says), the service's URL, and the Node-side clients.
+// as docs/grpc-web.md, Browser tests, says), the service's URL, and the Node-side clients.
 import { mkdirSync } from "node:fs";
 import { dirname, join } from "node:path";
 import { fileURLToPath } from "node:url";

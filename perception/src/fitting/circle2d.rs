@@ -9,8 +9,9 @@
 //!   essential (second-order) bias, SVD form.
 //! - [`refine_circle_lm`]: geometric Levenberg-Marquardt on `sum (|p - c| - r)^2`.
 //!
-//! Kasa and MLS are biased towards small circles on short arcs (design note: about 13 mm on a
-//! 60 degree arc of R = 0.15 m with 2 mm noise); Hyper or Taubin followed by LM is the default.
+//! Kasa and MLS are biased towards small circles on short arcs (about 13 mm on a 60 degree arc
+//! of R = 0.15 m with 2 mm noise: docs/design.md, Circle fits); Hyper or Taubin followed by LM
+//! is the default.
 //!
 //! Every fit reports the geometric RMS residual and standard errors from the geometric Jacobian
 //! at its own solution, `cov = sigma^2 (J^T J)^-1` with `sigma^2 = SSR / (n - 3)`, so that fits

@@ -1,4 +1,4 @@
-//! Following a selected segment through live frames by ICP (design note section 3).
+//! Following a selected segment through live frames by ICP (docs/design.md, ICP tracking).
 //!
 //! The model is the segment's points as seen in the first frame, in that frame's camera
 //! coordinates, so the model frame *is* the first camera frame and the first pose is the

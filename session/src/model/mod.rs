@@ -1,4 +1,4 @@
-//! The world model's state and its state machine (thesis 3.5-3.7, design note section 2).
+//! The world model's state and its state machine (thesis 3.5-3.7; docs/design.md, Architecture).
 //!
 //! Two kinds of input change it: the supervisor's [`Command`]s (from whichever client holds
 //! control) and the robot's [`Update`]s (perception and planner results, execution progress,

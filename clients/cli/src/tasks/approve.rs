@@ -11,7 +11,7 @@ use super::session::{Truth, last_event, pbv, v3};
 use super::view::{View, nearest_part_point};
 use super::{PLAN_SHARE, Supervisor, Task, TaskReport};
 
-/// The rough rectangle: the part's image box grown by this factor (the 1.5x).
+/// The rough rectangle: the part's image box grown by this factor.
 const ROUGH_RECT_SCALE: f64 = 1.5;
 
 impl Supervisor {

@@ -42,7 +42,8 @@ pub struct ModelFitParams {
     pub min_diameter_fraction: f64,
     /// Circles larger than this fraction of the selection diameter are rejected.
     pub max_diameter_fraction: f64,
-    /// Arcs covering less are rejected: their radius is unreliable (design note, 30 degrees).
+    /// Arcs covering less are rejected: their radius is unreliable (about 89 mm off on a 30
+    /// degree arc: docs/design.md, Circle fits).
     pub min_arc_span_rad: f64,
     /// Circles with a larger in-plane RMS residual are rejected.
     pub max_circle_rms_m: f64,

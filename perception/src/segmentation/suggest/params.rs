@@ -17,7 +17,8 @@ pub struct SuggestParams {
     /// Planes extracted one after another, each from the points the earlier ones left.
     pub max_planes: u32,
     /// A point whose normal is farther than this from the plane's is not an inlier: a plane
-    /// through one face of a box then cannot take the neighbouring face (design note 3).
+    /// through one face of a box then cannot take the neighbouring face (docs/design.md, RANSAC
+    /// planes).
     pub normal_max_angle_rad: f64,
     /// Points within the distance threshold but failing the normal test are added back when
     /// they lie within this many pixels of a normal-consistent inlier: window normals blur

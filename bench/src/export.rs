@@ -9,7 +9,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail, ensure};
 use nalgebra::{Isometry3, Matrix4};
 use serde::{Deserialize, Serialize};
-use surrogate_compute::{Cloud, DepthImage, Intrinsics, Point3};
+use surrogate_compute::{Cloud, CloudPoint, DepthImage, Intrinsics};
 
 use crate::inputs::{self, IcpCase, Inputs, RealCloud};
 use crate::params::BenchParams;
@@ -21,16 +21,6 @@ pub struct FileEntry {
     pub file: String,
     /// Rows x columns of f32 values.
     pub shape: [usize; 2],
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct IntrinsicsMeta {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -50,7 +40,7 @@ pub struct IcpMeta {
 pub struct Meta {
     pub format: String,
     pub seed: u64,
-    pub intrinsics: IntrinsicsMeta,
+    pub intrinsics: Intrinsics,
     pub scene: String,
     pub depth: FileEntry,
     pub organized_cloud: FileEntry,
@@ -76,13 +66,13 @@ pub fn read_f32(path: &Path) -> Result<Vec<f32>> {
     Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
-fn write_points(dir: &Path, name: &str, points: &[Point3]) -> Result<FileEntry> {
+fn write_points(dir: &Path, name: &str, points: &[CloudPoint]) -> Result<FileEntry> {
     let file = format!("{name}.bin");
     write_f32(&dir.join(&file), points.iter().flatten().copied())?;
     Ok(FileEntry { file, shape: [points.len(), 3] })
 }
 
-fn read_points(dir: &Path, e: &FileEntry) -> Result<Vec<Point3>> {
+fn read_points(dir: &Path, e: &FileEntry) -> Result<Vec<CloudPoint>> {
     ensure!(e.shape[1] == 3, "{}: expected 3 columns, metadata says {}", e.file, e.shape[1]);
     let v = read_f32(&dir.join(&e.file))?;
     ensure!(v.len() == e.shape[0] * 3, "{}: {} values, metadata says {} x 3", e.file, v.len(), e.shape[0]);
@@ -115,7 +105,7 @@ pub fn export(inputs: &Inputs, params: &BenchParams, dir: &Path) -> Result<Meta>
     let meta = Meta {
         format: FORMAT.into(),
         seed: inputs.seed,
-        intrinsics: IntrinsicsMeta { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
+        intrinsics: *k,
         scene: format!(
             "synthetic Kinect-like frame: table + floor + wall, 3 boxes, 1 cylinder; sigma_z = {} * z^2, \
              {}% random dropouts, {}-px shadow bands at jumps > {} m, range <= {} m; NaN = no depth",
@@ -165,8 +155,7 @@ pub fn import(dir: &Path) -> Result<(Inputs, BenchParams)> {
     if meta.format != FORMAT {
         bail!("{}: format {:?}, expected {FORMAT:?}", path.display(), meta.format);
     }
-    let im = &meta.intrinsics;
-    let k = Intrinsics { width: im.width, height: im.height, fx: im.fx, fy: im.fy, cx: im.cx, cy: im.cy };
+    let k = meta.intrinsics;
     let depth_m = read_f32(&dir.join(&meta.depth.file))?;
     ensure!(depth_m.len() == k.pixel_count(), "depth: {} values for {} pixels", depth_m.len(), k.pixel_count());
     let organized_points = read_points(dir, &meta.organized_cloud)?;

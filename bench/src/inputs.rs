@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng, seq::SliceRandom};
 use rand_pcg::Pcg64;
 use surrogate_compute::cpu::CpuBackend;
 use surrogate_compute::normals::normals_knn;
-use surrogate_compute::{Cloud, DepthImage, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, DepthImage, Intrinsics, Kernels};
 
 /// The seed used when none is given.
 pub const DEFAULT_SEED: u64 = 20240607;
@@ -47,16 +47,16 @@ pub struct RealCloud {
     pub path: PathBuf,
     pub width: u32,
     pub height: u32,
-    pub points: Vec<Point3>,
+    pub points: Vec<CloudPoint>,
 }
 
 /// Point-to-plane ICP case: `target = gt * source-surface + noise`.
 #[derive(Debug, Clone)]
 pub struct IcpCase {
-    pub source: Vec<Point3>,
-    pub target: Vec<Point3>,
+    pub source: Vec<CloudPoint>,
+    pub target: Vec<CloudPoint>,
     /// Computed once by `normals_knn` (not timed, shared with Open3D).
-    pub target_normals: Vec<Point3>,
+    pub target_normals: Vec<CloudPoint>,
     /// The transform ICP should find: maps source into the target frame.
     pub ground_truth: Isometry3<f64>,
     pub rotation_axis: [f64; 3],
@@ -75,7 +75,7 @@ pub struct Inputs {
     /// The depth frame unprojected by the CPU backend (organised, NaN holes).
     pub organized: Cloud,
     /// Finite points of `organized` (~300k): the voxel and RANSAC input.
-    pub synthetic_points: Vec<Point3>,
+    pub synthetic_points: Vec<CloudPoint>,
     pub table_scene: Option<RealCloud>,
     /// Why `table_scene` is missing, if it is.
     pub table_scene_missing: Option<String>,
@@ -121,7 +121,7 @@ pub fn load_table_scene(explicit: Option<&Path>) -> Result<RealCloud> {
     };
     let pcd = surrogate_formats::read_pcd(&path).with_context(|| format!("reading {}", path.display()))?;
     let xyz = pcd.xyz().with_context(|| format!("xyz of {}", path.display()))?;
-    let points: Vec<Point3> = xyz.into_iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
+    let points: Vec<CloudPoint> = xyz.into_iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
     Ok(RealCloud { path, width: pcd.width(), height: pcd.height(), points })
 }
 
@@ -349,10 +349,10 @@ fn gaussian(rng: &mut Pcg64) -> f64 {
 /// extra noise.
 fn icp_case(scene: &Scene, organized: &Cloud, seed: u64) -> Result<IcpCase> {
     let corner = scene.icp_corner_cam();
-    let finite: Vec<Point3> = organized.finite_points();
+    let finite: Vec<CloudPoint> = organized.finite_points();
     let mut radius = 0.10;
     let crop = loop {
-        let crop: Vec<Point3> = finite
+        let crop: Vec<CloudPoint> = finite
             .iter()
             .copied()
             .filter(|p| {
@@ -380,7 +380,7 @@ fn icp_case(scene: &Scene, organized: &Cloud, seed: u64) -> Result<IcpCase> {
     let mut target_idx = order[ICP_POINTS..2 * ICP_POINTS].to_vec();
     source_idx.sort_unstable();
     target_idx.sort_unstable();
-    let source: Vec<Point3> = source_idx.iter().map(|&i| crop[i]).collect();
+    let source: Vec<CloudPoint> = source_idx.iter().map(|&i| crop[i]).collect();
 
     let mut centre = Vector3::zeros();
     for p in &source {
@@ -395,7 +395,7 @@ fn icp_case(scene: &Scene, organized: &Cloud, seed: u64) -> Result<IcpCase> {
     let t = centre + translation - rot * centre;
     let gt = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot));
 
-    let target: Vec<Point3> = target_idx
+    let target: Vec<CloudPoint> = target_idx
         .iter()
         .map(|&i| {
             let p = crop[i];

@@ -18,7 +18,7 @@ use surrogate_compute::icp::{IcpMethod, IcpSums};
 use surrogate_compute::ransac::{self, RansacParams};
 use surrogate_compute::types::{is_finite, validate_points};
 use surrogate_compute::voxel::{self, INVALID_VOXEL};
-use surrogate_compute::{Kernels, Point3};
+use surrogate_compute::{CloudPoint, Kernels};
 
 use crate::inputs::Inputs;
 use crate::params::BenchParams;
@@ -84,7 +84,7 @@ struct Acc {
 /// it changes and add the point into the cached accumulator; same chunks,
 /// same per-voxel summation order, same merge order, so the output matches
 /// the kernel bit for bit.
-pub fn voxel_run_cached(points: &[Point3], leaf: f32) -> Vec<Point3> {
+pub fn voxel_run_cached(points: &[CloudPoint], leaf: f32) -> Vec<CloudPoint> {
     let inv = 1.0 / leaf;
     let maps: Vec<(FxMap<VKey, u32>, Vec<Acc>)> = (0..points.len().div_ceil(KERNEL_CHUNK))
         .into_par_iter()
@@ -139,7 +139,7 @@ pub fn voxel_run_cached(points: &[Point3], leaf: f32) -> Vec<Point3> {
     }
     let dx = (hi[0] - lo[0] + 1).max(1) as u64;
     let dxy = dx * (hi[1] - lo[1] + 1).max(1) as u64;
-    let mut keyed: Vec<(u64, Point3)> = all
+    let mut keyed: Vec<(u64, CloudPoint)> = all
         .iter()
         .map(|(VKey(v), a)| {
             let key =
@@ -153,7 +153,7 @@ pub fn voxel_run_cached(points: &[Point3], leaf: f32) -> Vec<Point3> {
 }
 
 /// How many times consecutive points change voxel (what the cache saves).
-fn voxel_changes(points: &[Point3], leaf: f32) -> usize {
+fn voxel_changes(points: &[CloudPoint], leaf: f32) -> usize {
     let inv = 1.0 / leaf;
     let mut prev = INVALID_VOXEL;
     let mut n = 0;
@@ -167,7 +167,7 @@ fn voxel_changes(points: &[Point3], leaf: f32) -> usize {
     n
 }
 
-fn voxel_profile(points: &[Point3], leaf: f32, r: usize) -> Value {
+fn voxel_profile(points: &[CloudPoint], leaf: f32, r: usize) -> Value {
     let cpu = CpuBackend::new();
     let inv = 1.0 / leaf;
     let voxels: Vec<[i32; 3]> = points.par_iter().map(|p| voxel::voxel_of(p, inv)).collect();
@@ -200,7 +200,7 @@ fn icp_profile(inputs: &Inputs, p: &BenchParams, r: usize) -> Value {
     let tpts = &icp.target;
     let build = || {
         let idx: Vec<u32> = (0..tpts.len() as u32).filter(|&i| is_finite(&tpts[i as usize])).collect();
-        let pts: Vec<Point3> = idx.iter().map(|&i| tpts[i as usize]).collect();
+        let pts: Vec<CloudPoint> = idx.iter().map(|&i| tpts[i as usize]).collect();
         (ImmutableKdTree::<f32, 3>::new_from_slice(&pts), idx)
     };
     let validate = med(r, || (validate_points(&icp.source, "source", true), validate_points(tpts, "target", true)));
@@ -218,7 +218,7 @@ fn icp_profile(inputs: &Inputs, p: &BenchParams, r: usize) -> Value {
             .map(|c| c.iter().map(|q| tree.nearest_one::<SquaredEuclidean>(q).item).sum::<u64>())
             .sum::<u64>()
     });
-    fn nn_bucket<const B: usize>(tpts: &[Point3], src: &[Point3], r: usize) -> (Ms, Ms) {
+    fn nn_bucket<const B: usize>(tpts: &[CloudPoint], src: &[CloudPoint], r: usize) -> (Ms, Ms) {
         let tree = kiddo::immutable::float::kdtree::ImmutableKdTree::<f32, u32, 3, B>::new_from_slice(tpts);
         let query = med(r, || {
             src.par_chunks(2048)
@@ -269,7 +269,7 @@ fn icp_profile(inputs: &Inputs, p: &BenchParams, r: usize) -> Value {
     })
 }
 
-fn ransac_profile(points: &[Point3], p: &BenchParams, r: usize) -> Value {
+fn ransac_profile(points: &[CloudPoint], p: &BenchParams, r: usize) -> Value {
     let cpu = CpuBackend::new();
     let rp = RansacParams {
         distance_threshold_m: p.ransac.distance_threshold_m,

@@ -8,7 +8,7 @@ use nalgebra::Isometry3;
 use serde_json::{Map, Value, json};
 use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpResult, IcpTarget};
 use surrogate_compute::ransac::{self, RansacParams};
-use surrogate_compute::{BackendKind, Cloud, ComputeError, Engine, Kernels, Point3};
+use surrogate_compute::{BackendKind, Cloud, CloudPoint, ComputeError, Engine, Kernels};
 
 use crate::inputs::{Inputs, pose_error};
 use crate::params::{BenchParams, leaf_key};
@@ -170,7 +170,7 @@ pub fn run_suite(engine: &Engine, inputs: &Inputs, p: &BenchParams, cfg: &RunCon
         put(format!("stride/{f}"), entry(r), engine);
     }
 
-    let mut clouds: Vec<(&str, &[Point3])> = vec![("synthetic", &inputs.synthetic_points)];
+    let mut clouds: Vec<(&str, &[CloudPoint])> = vec![("synthetic", &inputs.synthetic_points)];
     if let Some(t) = &inputs.table_scene {
         clouds.push(("table_scene", &t.points));
     }

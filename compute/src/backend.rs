@@ -6,7 +6,7 @@
 use crate::error::Result;
 use crate::icp::{IcpParams, IcpResult, IcpTarget};
 use crate::normals::NormalParams;
-use crate::types::{Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Point3};
+use crate::types::{Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, EdgePoint, Intrinsics};
 
 /// Which kind of backend runs the kernels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -80,20 +80,20 @@ pub trait Kernels: Send + Sync {
     /// PCL `VoxelGrid`: voxel index = floor(p / leaf) per axis, one centroid
     /// per occupied voxel, ordered by linear index (x fastest). Non-finite
     /// points are ignored.
-    fn voxel_downsample(&self, points: &[Point3], leaf_m: f32) -> Result<Vec<Point3>>;
+    fn voxel_downsample(&self, points: &[CloudPoint], leaf_m: f32) -> Result<Vec<CloudPoint>>;
 
     /// Normals of an organised cloud from a pixel window, oriented towards
     /// the sensor origin; NaN where there is too little support.
-    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<Point3>>;
+    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<CloudPoint>>;
 
     /// Register `source` to `target`; see [`crate::icp`].
-    fn icp(&self, source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult>;
+    fn icp(&self, source: &[CloudPoint], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult>;
 
     /// Inlier count of each plane `[a, b, c, d]` (unit normal) over all
     /// points: |a x + b y + c z + d| <= threshold. Non-finite points never count.
-    fn score_planes(&self, points: &[Point3], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>>;
+    fn score_planes(&self, points: &[CloudPoint], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>>;
 
     /// Inlier count of each 3D circle over all points: the distance from the
     /// point to the circle curve <= threshold.
-    fn score_circles(&self, points: &[Point3], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>>;
+    fn score_circles(&self, points: &[CloudPoint], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>>;
 }

@@ -9,7 +9,7 @@ use crate::error::{ComputeError, Result};
 use crate::gpu::GpuBackend;
 use crate::icp::{IcpParams, IcpResult, IcpTarget};
 use crate::normals::NormalParams;
-use crate::types::{Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Point3};
+use crate::types::{Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, EdgePoint, Intrinsics};
 
 /// What the engine runs on now and why.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -168,19 +168,19 @@ impl Kernels for Engine {
     fn stride_downsample(&self, cloud: &Cloud, factor: u32) -> Result<Cloud> {
         self.run(|b| b.stride_downsample(cloud, factor))
     }
-    fn voxel_downsample(&self, points: &[Point3], leaf_m: f32) -> Result<Vec<Point3>> {
+    fn voxel_downsample(&self, points: &[CloudPoint], leaf_m: f32) -> Result<Vec<CloudPoint>> {
         self.run(|b| b.voxel_downsample(points, leaf_m))
     }
-    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<Point3>> {
+    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<CloudPoint>> {
         self.run(|b| b.normals_organized(cloud, params))
     }
-    fn icp(&self, source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
+    fn icp(&self, source: &[CloudPoint], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
         self.run(|b| b.icp(source, target, params))
     }
-    fn score_planes(&self, points: &[Point3], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>> {
+    fn score_planes(&self, points: &[CloudPoint], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>> {
         self.run(|b| b.score_planes(points, planes, threshold_m))
     }
-    fn score_circles(&self, points: &[Point3], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
+    fn score_circles(&self, points: &[CloudPoint], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
         self.run(|b| b.score_circles(points, circles, threshold_m))
     }
 }

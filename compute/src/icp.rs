@@ -7,7 +7,7 @@ use nalgebra::{
 };
 
 use crate::error::{ComputeError, Result};
-use crate::types::{Cloud, Intrinsics, Point3, is_finite};
+use crate::types::{Cloud, CloudPoint, Intrinsics, is_finite};
 
 /// Error metric minimised per iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,7 +34,7 @@ pub struct IcpTarget<'a> {
     pub cloud: &'a Cloud,
     /// One normal per target point (NaN allowed where unknown); required for
     /// point-to-plane.
-    pub normals: Option<&'a [Point3]>,
+    pub normals: Option<&'a [CloudPoint]>,
     pub association: Association,
 }
 
@@ -189,7 +189,7 @@ impl IcpSums {
 }
 
 /// Validate parameters and target shape (shared by both backends).
-pub fn validate(source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<()> {
+pub fn validate(source: &[CloudPoint], target: &IcpTarget<'_>, params: &IcpParams) -> Result<()> {
     crate::types::validate_points(source, "source", true)?;
     target.cloud.validate("target")?;
     crate::types::validate_points(&target.cloud.points, "target", true)?;
@@ -228,7 +228,7 @@ pub fn validate(source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -
         }
     }
     if let Association::Projective(k) = target.association {
-        k.validate()?;
+        crate::types::check_intrinsics(&k)?;
         if !target.cloud.is_organized() || target.cloud.width != k.width || target.cloud.height != k.height {
             return Err(ComputeError::invalid(
                 "target",
@@ -297,11 +297,11 @@ fn solve_step(method: IcpMethod, s: &IcpSums, centre: &Vector3<f64>) -> Isometry
 
 /// The shared ICP loop. `reduce(target_from_source, centre)` computes the
 /// sums for the current estimate with coordinates relative to `centre`.
-pub fn run<F>(source: &[Point3], params: &IcpParams, mut reduce: F) -> Result<IcpResult>
+pub fn run<F>(source: &[CloudPoint], params: &IcpParams, mut reduce: F) -> Result<IcpResult>
 where
     F: FnMut(&Isometry3<f64>, &Vector3<f64>) -> Result<IcpSums>,
 {
-    let finite: Vec<&Point3> = source.iter().filter(|p| is_finite(p)).collect();
+    let finite: Vec<&CloudPoint> = source.iter().filter(|p| is_finite(p)).collect();
     let n_source = finite.len().max(1) as f64;
     let mut centroid = Vector3::zeros();
     for p in &finite {

@@ -28,4 +28,4 @@ pub mod voxel;
 pub use backend::{BackendChoice, BackendInfo, BackendKind, Kernels};
 pub use engine::{Engine, EngineStatus};
 pub use error::{ComputeError, Result};
-pub use types::{Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Plane, Point3};
+pub use types::{Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, EdgePoint, Intrinsics, Plane, check_intrinsics};

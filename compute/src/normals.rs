@@ -5,7 +5,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::error::{ComputeError, Result};
-use crate::types::{Cloud, Point3, is_finite};
+use crate::types::{Cloud, CloudPoint, is_finite};
 
 /// Window normal estimation on an organised cloud.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,13 +46,13 @@ impl NormalParams {
     }
 }
 
-pub const NAN3: Point3 = [f32::NAN; 3];
+pub const NAN3: CloudPoint = [f32::NAN; 3];
 
 /// Unit eigenvector of the smallest eigenvalue of a symmetric 3x3 matrix given
 /// as `[xx, xy, xz, yy, yz, zz]`, by the closed form (trigonometric
 /// eigenvalues, then the largest cross product of two rows of A - λI). Written
 /// in `f32` with the same operation order as `shaders/normals.wgsl`.
-pub fn smallest_eigenvector(c: [f32; 6]) -> Option<Point3> {
+pub fn smallest_eigenvector(c: [f32; 6]) -> Option<CloudPoint> {
     let [a00, a01, a02, a11, a12, a22] = c;
     let scale = c.iter().fold(0f32, |m, v| m.max(v.abs()));
     if !(scale > 0.0) || !scale.is_finite() {
@@ -105,7 +105,7 @@ fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
 
 /// The window normal at one pixel: the CPU twin of `normals.wgsl`'s
 /// per-invocation body.
-pub fn window_normal(cloud: &Cloud, u: u32, v: u32, params: &NormalParams) -> Point3 {
+pub fn window_normal(cloud: &Cloud, u: u32, v: u32, params: &NormalParams) -> CloudPoint {
     let w = cloud.width as i64;
     let h = cloud.height as i64;
     let p = cloud.points[(v as i64 * w + u as i64) as usize];
@@ -150,7 +150,7 @@ pub fn window_normal(cloud: &Cloud, u: u32, v: u32, params: &NormalParams) -> Po
 /// The normal from a window's sums (count, sum and sum of products of the offsets from the
 /// centre `p`): shared by the per-pixel and the row kernels, so both give the same bits.
 #[inline]
-fn normal_from_sums(n: u32, s: [f32; 3], ss: [f32; 6], p: Point3, params: &NormalParams) -> Point3 {
+fn normal_from_sums(n: u32, s: [f32; 3], ss: [f32; 6], p: CloudPoint, params: &NormalParams) -> CloudPoint {
     if n < params.min_neighbors {
         return NAN3;
     }
@@ -197,7 +197,7 @@ impl CloudPlanes {
 /// those lanes into vector instructions); each lane adds the same offsets in the same order
 /// as the per-pixel loop, skipping by selection instead of a branch. The image's border
 /// pixels take the per-pixel loop.
-pub fn window_normals_row(cloud: &Cloud, planes: &CloudPlanes, v: u32, params: &NormalParams, out: &mut [Point3]) {
+pub fn window_normals_row(cloud: &Cloud, planes: &CloudPlanes, v: u32, params: &NormalParams, out: &mut [CloudPoint]) {
     let (w, h) = (cloud.width as usize, cloud.height as usize);
     let r = params.window_radius_px as usize;
     let v = v as usize;
@@ -261,20 +261,20 @@ pub fn window_normals_row(cloud: &Cloud, planes: &CloudPlanes, v: u32, params: &
 
 /// Flip `n` so it faces the sensor at the origin of the cloud's frame.
 #[inline]
-pub fn orient_towards_origin(n: Point3, p: Point3) -> Point3 {
+pub fn orient_towards_origin(n: CloudPoint, p: CloudPoint) -> CloudPoint {
     if dot(n, p) > 0.0 { [-n[0], -n[1], -n[2]] } else { n }
 }
 
 /// Normals of an unorganised cloud by PCA of the `k` nearest neighbours,
 /// oriented towards `viewpoint`. Runs on the CPU for both backends: it needs
 /// a spatial index, not a pixel grid.
-pub fn normals_knn(points: &[Point3], k: usize, viewpoint: Point3) -> Result<Vec<Point3>> {
+pub fn normals_knn(points: &[CloudPoint], k: usize, viewpoint: CloudPoint) -> Result<Vec<CloudPoint>> {
     crate::types::validate_points(points, "points", true)?;
     if !(3..=256).contains(&k) {
         return Err(ComputeError::invalid("normal_k", format!("{k} is outside 3..=256")));
     }
     let idx: Vec<u32> = (0..points.len() as u32).filter(|&i| is_finite(&points[i as usize])).collect();
-    let finite: Vec<Point3> = idx.iter().map(|&i| points[i as usize]).collect();
+    let finite: Vec<CloudPoint> = idx.iter().map(|&i| points[i as usize]).collect();
     if finite.len() < 3 {
         return Err(ComputeError::invalid("points", "fewer than 3 finite points"));
     }

@@ -9,7 +9,7 @@ use rand_pcg::Pcg64;
 
 use crate::backend::Kernels;
 use crate::error::{ComputeError, Result};
-use crate::types::{Circle3, Plane, Point3, is_finite};
+use crate::types::{Circle3, CloudPoint, Plane, is_finite};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RansacParams {
@@ -80,17 +80,17 @@ pub struct CircleFit {
     pub hypotheses_scored: u32,
 }
 
-fn finite_indices(points: &[Point3]) -> Vec<u32> {
+fn finite_indices(points: &[CloudPoint]) -> Vec<u32> {
     (0..points.len() as u32).filter(|&i| is_finite(&points[i as usize])).collect()
 }
 
-fn v3(p: &Point3) -> Vector3<f64> {
+fn v3(p: &CloudPoint) -> Vector3<f64> {
     Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
 
 /// Three distinct finite points, not collinear; `None` when the cloud cannot
 /// give one in a bounded number of draws.
-fn draw_triple(rng: &mut Pcg64, points: &[Point3], finite: &[u32]) -> Option<[Vector3<f64>; 3]> {
+fn draw_triple(rng: &mut Pcg64, points: &[CloudPoint], finite: &[u32]) -> Option<[Vector3<f64>; 3]> {
     for _ in 0..100 {
         let i = finite[rng.random_range(0..finite.len())];
         let j = finite[rng.random_range(0..finite.len())];
@@ -109,7 +109,7 @@ fn draw_triple(rng: &mut Pcg64, points: &[Point3], finite: &[u32]) -> Option<[Ve
 }
 
 /// The plane hypotheses a seed gives for a cloud (shared by both backends).
-pub fn plane_hypotheses(points: &[Point3], params: &RansacParams) -> Vec<[f32; 4]> {
+pub fn plane_hypotheses(points: &[CloudPoint], params: &RansacParams) -> Vec<[f32; 4]> {
     let finite = finite_indices(points);
     if finite.len() < 3 {
         return Vec::new();
@@ -128,7 +128,7 @@ pub fn plane_hypotheses(points: &[Point3], params: &RansacParams) -> Vec<[f32; 4
 }
 
 /// Least-squares plane through points (PCA), normal facing the origin.
-pub fn refit_plane(points: &[Point3], idx: &[u32]) -> Option<Plane> {
+pub fn refit_plane(points: &[CloudPoint], idx: &[u32]) -> Option<Plane> {
     if idx.len() < 3 {
         return None;
     }
@@ -154,7 +154,7 @@ pub fn refit_plane(points: &[Point3], idx: &[u32]) -> Option<Plane> {
 
 /// One dominant plane. `Ok(None)` when the cloud has fewer than three usable
 /// points.
-pub fn fit_plane(k: &dyn Kernels, points: &[Point3], params: &RansacParams) -> Result<Option<PlaneFit>> {
+pub fn fit_plane(k: &dyn Kernels, points: &[CloudPoint], params: &RansacParams) -> Result<Option<PlaneFit>> {
     params.validate()?;
     crate::types::validate_points(points, "points", true)?;
     validate_work(params.hypotheses, points.len())?;
@@ -179,7 +179,7 @@ pub fn fit_plane(k: &dyn Kernels, points: &[Point3], params: &RansacParams) -> R
     Ok(Some(PlaneFit { plane, inliers, hypothesis_inliers: best_count, hypotheses_scored: hyps.len() as u32 }))
 }
 
-fn inliers_of(points: &[Point3], keep: impl Fn(&Point3) -> bool + Sync) -> Vec<u32> {
+fn inliers_of(points: &[CloudPoint], keep: impl Fn(&CloudPoint) -> bool + Sync) -> Vec<u32> {
     use rayon::prelude::*;
     (0..points.len() as u32)
         .into_par_iter()
@@ -195,7 +195,7 @@ fn inliers_of(points: &[Point3], keep: impl Fn(&Point3) -> bool + Sync) -> Vec<u
 /// Plane `i` uses seed `seed + i`.
 pub fn fit_planes(
     k: &dyn Kernels,
-    points: &[Point3],
+    points: &[CloudPoint],
     params: &RansacParams,
     max_planes: u32,
     min_inliers: u32,
@@ -211,7 +211,7 @@ pub fn fit_planes(
         if remaining.len() < 3 || remaining.len() < min_inliers as usize {
             break;
         }
-        let subset: Vec<Point3> = remaining.iter().map(|&j| points[j as usize]).collect();
+        let subset: Vec<CloudPoint> = remaining.iter().map(|&j| points[j as usize]).collect();
         let p = RansacParams { seed: params.seed.wrapping_add(i as u64), ..*params };
         let Some(mut fit) = fit_plane(k, &subset, &p)? else {
             break;
@@ -257,7 +257,7 @@ pub fn circle_through(a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>) -> Opti
 /// Distance from a point to a circle curve in 3D (the CPU twin of
 /// `ransac_circles.wgsl`).
 #[inline]
-pub fn circle_distance(p: &Point3, c: &Circle3) -> f32 {
+pub fn circle_distance(p: &CloudPoint, c: &Circle3) -> f32 {
     let d = [p[0] - c.center[0], p[1] - c.center[1], p[2] - c.center[2]];
     let h = d[0] * c.normal[0] + d[1] * c.normal[1] + d[2] * c.normal[2];
     let r = [d[0] - h * c.normal[0], d[1] - h * c.normal[1], d[2] - h * c.normal[2]];
@@ -266,7 +266,7 @@ pub fn circle_distance(p: &Point3, c: &Circle3) -> f32 {
     (e * e + h * h).sqrt()
 }
 
-pub fn circle_hypotheses(points: &[Point3], params: &CircleParams) -> Vec<Circle3> {
+pub fn circle_hypotheses(points: &[CloudPoint], params: &CircleParams) -> Vec<Circle3> {
     let finite = finite_indices(points);
     if finite.len() < 3 {
         return Vec::new();
@@ -297,7 +297,7 @@ pub fn circle_hypotheses(points: &[Point3], params: &CircleParams) -> Vec<Circle
 
 /// Least-squares circle through inliers: the PCA plane, then an algebraic
 /// (Kasa) fit in that plane refined by Gauss-Newton on the geometric distance.
-pub fn refit_circle(points: &[Point3], idx: &[u32]) -> Option<Circle3> {
+pub fn refit_circle(points: &[CloudPoint], idx: &[u32]) -> Option<Circle3> {
     let plane = refit_plane(points, idx)?;
     let n = Vector3::from(plane.normal);
     let mut mean = Vector3::zeros();
@@ -359,7 +359,7 @@ pub fn refit_circle(points: &[Point3], idx: &[u32]) -> Option<Circle3> {
     })
 }
 
-pub fn fit_circle(k: &dyn Kernels, points: &[Point3], params: &CircleParams) -> Result<Option<CircleFit>> {
+pub fn fit_circle(k: &dyn Kernels, points: &[CloudPoint], params: &CircleParams) -> Result<Option<CircleFit>> {
     params.ransac.validate()?;
     let (lo, hi) = (params.min_radius_m, params.max_radius_m);
     if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi > lo && hi <= 10.0) {

@@ -4,52 +4,35 @@
 
 use crate::error::{ComputeError, Result};
 
-/// A 3D point in metres. `f32` like the sensor data and the GPU buffers.
-pub type Point3 = [f32; 3];
+/// A 3D point of a cloud, metres. `f32` like the sensor data and the GPU buffers (named apart
+/// from nalgebra's `Point3`, which the geometry code uses in `f64`).
+pub type CloudPoint = [f32; 3];
 
-/// Pinhole intrinsics of a rectified camera (ROS `CameraInfo.k`).
-/// The optical frame has +x right, +y down, +z forward.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
+pub use surrogate_types::Intrinsics;
 
-impl Intrinsics {
-    /// The Kinect v1 / virtual Kinect default (640x480, f = 525 px).
-    pub const KINECT_640X480: Intrinsics =
-        Intrinsics { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5 };
-
-    pub fn validate(&self) -> Result<()> {
-        if self.width == 0 || self.height == 0 {
-            return Err(ComputeError::invalid("camera_info.width", "image size is zero"));
-        }
-        if self.width > 16384 || self.height > 16384 {
-            return Err(ComputeError::invalid(
-                "camera_info.width",
-                format!("image size {}x{} exceeds 16384", self.width, self.height),
-            ));
-        }
-        for (field, v) in [("camera_info.k[0] (fx)", self.fx), ("camera_info.k[4] (fy)", self.fy)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ComputeError::invalid(field, format!("focal length {v} must be finite and > 0")));
-            }
-        }
-        for (field, v) in [("camera_info.k[2] (cx)", self.cx), ("camera_info.k[5] (cy)", self.cy)] {
-            if !v.is_finite() {
-                return Err(ComputeError::invalid(field, "principal point must be finite"));
-            }
-        }
-        Ok(())
+/// Rejects intrinsics the kernels cannot use: an empty or huge image, a non-finite or
+/// non-positive focal length, a non-finite principal point. Field names are `CameraInfo`'s.
+pub fn check_intrinsics(k: &Intrinsics) -> Result<()> {
+    if k.width == 0 || k.height == 0 {
+        return Err(ComputeError::invalid("camera_info.width", "image size is zero"));
     }
-
-    pub fn pixel_count(&self) -> usize {
-        self.width as usize * self.height as usize
+    if k.width > 16384 || k.height > 16384 {
+        return Err(ComputeError::invalid(
+            "camera_info.width",
+            format!("image size {}x{} exceeds 16384", k.width, k.height),
+        ));
     }
+    for (field, v) in [("camera_info.k[0] (fx)", k.fx), ("camera_info.k[4] (fy)", k.fy)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(ComputeError::invalid(field, format!("focal length {v} must be finite and > 0")));
+        }
+    }
+    for (field, v) in [("camera_info.k[2] (cx)", k.cx), ("camera_info.k[5] (cy)", k.cy)] {
+        if !v.is_finite() {
+            return Err(ComputeError::invalid(field, "principal point must be finite"));
+        }
+    }
+    Ok(())
 }
 
 /// The one conversion of raw integer depth (e.g. millimetres, or TUM's
@@ -78,7 +61,7 @@ impl DepthImage {
     }
 
     pub fn validate_against(&self, k: &Intrinsics) -> Result<()> {
-        k.validate()?;
+        check_intrinsics(k)?;
         if self.width != k.width || self.height != k.height {
             return Err(ComputeError::invalid(
                 "depth.width",
@@ -106,7 +89,7 @@ pub struct EdgeMask {
 /// An edge pixel lifted into 3D, with the pixel it came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EdgePoint {
-    pub point: Point3,
+    pub point: CloudPoint,
     pub u: u32,
     pub v: u32,
 }
@@ -118,11 +101,11 @@ pub struct EdgePoint {
 pub struct Cloud {
     pub width: u32,
     pub height: u32,
-    pub points: Vec<Point3>,
+    pub points: Vec<CloudPoint>,
 }
 
 impl Cloud {
-    pub fn unorganized(points: Vec<Point3>) -> Self {
+    pub fn unorganized(points: Vec<CloudPoint>) -> Self {
         Self { width: points.len() as u32, height: 1, points }
     }
 
@@ -139,7 +122,7 @@ impl Cloud {
     }
 
     /// Points with all three coordinates finite.
-    pub fn finite_points(&self) -> Vec<Point3> {
+    pub fn finite_points(&self) -> Vec<CloudPoint> {
         self.points.iter().copied().filter(is_finite).collect()
     }
 
@@ -154,15 +137,15 @@ impl Cloud {
     }
 }
 
-pub fn is_finite(p: &Point3) -> bool {
+pub fn is_finite(p: &CloudPoint) -> bool {
     p[0].is_finite() && p[1].is_finite() && p[2].is_finite()
 }
 
 /// A circle in 3D: centre, unit normal of its plane, radius.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Circle3 {
-    pub center: Point3,
-    pub normal: Point3,
+    pub center: CloudPoint,
+    pub normal: CloudPoint,
     pub radius_m: f32,
 }
 
@@ -174,7 +157,7 @@ pub struct Plane {
 }
 
 impl Plane {
-    pub fn distance(&self, p: &Point3) -> f64 {
+    pub fn distance(&self, p: &CloudPoint) -> f64 {
         self.normal[0] * p[0] as f64 + self.normal[1] * p[1] as f64 + self.normal[2] * p[2] as f64 + self.d
     }
 
@@ -185,7 +168,7 @@ impl Plane {
 
 /// Reject points with a NaN in one or two coordinates (only all-NaN marks an
 /// invalid pixel) and coordinates too large to be a real measurement.
-pub fn validate_points(points: &[Point3], field: &'static str, allow_invalid: bool) -> Result<()> {
+pub fn validate_points(points: &[CloudPoint], field: &'static str, allow_invalid: bool) -> Result<()> {
     for (i, p) in points.iter().enumerate() {
         let finite = is_finite(p);
         if !finite {

@@ -3,7 +3,7 @@
 //! and centroids are shared so both backends order and average identically.
 
 use crate::error::{ComputeError, Result};
-use crate::types::{Point3, is_finite};
+use crate::types::{CloudPoint, is_finite};
 
 /// Sentinel voxel coordinate of a non-finite point.
 pub const INVALID_VOXEL: [i32; 3] = [i32::MIN; 3];
@@ -18,7 +18,7 @@ pub fn validate_leaf(leaf_m: f32) -> Result<()> {
 /// PCL: `floor(p * (1 / leaf))` in single precision, per axis. The CPU twin
 /// of `voxel_keys.wgsl`.
 #[inline]
-pub fn voxel_of(p: &Point3, inv_leaf: f32) -> [i32; 3] {
+pub fn voxel_of(p: &CloudPoint, inv_leaf: f32) -> [i32; 3] {
     if !is_finite(p) {
         return INVALID_VOXEL;
     }
@@ -38,7 +38,7 @@ fn floor_i32(x: f32) -> i32 {
 /// Group points by voxel and return the centroids ordered by PCL's linear
 /// index (x fastest, then y, then z, relative to the minimum voxel), from
 /// voxel coordinates computed elsewhere (the GPU kernel).
-pub fn centroids(points: &[Point3], voxels: &[[i32; 3]]) -> Result<Vec<Point3>> {
+pub fn centroids(points: &[CloudPoint], voxels: &[[i32; 3]]) -> Result<Vec<CloudPoint>> {
     if points.len() != voxels.len() {
         return Err(ComputeError::Gpu(format!("{} voxel coordinates for {} points", voxels.len(), points.len())));
     }
@@ -77,7 +77,7 @@ const VOXEL_CHUNK: usize = 1 << 16;
 /// maps are merged in chunk order, and only the occupied voxels are sorted
 /// into PCL's order. (Sorting all points, or a separate min/max pass, each
 /// cost more than the hashing.)
-pub fn centroids_by(points: &[Point3], voxel_at: impl Fn(usize) -> [i32; 3] + Sync) -> Result<Vec<Point3>> {
+pub fn centroids_by(points: &[CloudPoint], voxel_at: impl Fn(usize) -> [i32; 3] + Sync) -> Result<Vec<CloudPoint>> {
     use rayon::prelude::*;
     use std::collections::HashMap;
     type FxMap = HashMap<VoxelKey, Acc, std::hash::BuildHasherDefault<rustc_hash::FxHasher>>;
@@ -136,7 +136,7 @@ pub fn centroids_by(points: &[Point3], voxel_at: impl Fn(usize) -> [i32; 3] + Sy
         ));
     }
     let (dx, dxy) = (dx as u64, (dx * dy) as u64);
-    let mut keyed: Vec<(u64, Point3)> = all
+    let mut keyed: Vec<(u64, CloudPoint)> = all
         .iter()
         .map(|(VoxelKey(v), a)| {
             let key = (v[0] as i64 - lo[0] as i64) as u64

@@ -16,7 +16,7 @@ use nalgebra::{Isometry3, Point3 as NP, Translation3, UnitQuaternion, Vector3};
 use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpTarget};
 use surrogate_compute::normals::NormalParams;
 use surrogate_compute::ransac::{self, CircleParams, RansacParams};
-use surrogate_compute::{Circle3, Cloud, ComputeError, DepthImage, EdgeMask, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Circle3, Cloud, CloudPoint, ComputeError, DepthImage, EdgeMask, Intrinsics, Kernels};
 
 const K: Intrinsics = Intrinsics::KINECT_640X480;
 
@@ -59,7 +59,7 @@ fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
     (d.translation.vector.norm(), d.rotation.angle())
 }
 
-fn is_nan3(p: &Point3) -> bool {
+fn is_nan3(p: &CloudPoint) -> bool {
     p.iter().all(|c| c.is_nan())
 }
 
@@ -150,7 +150,7 @@ pub fn voxel_grid_bun0_matches_pcl(k: &dyn Kernels) {
     assert_eq!(out.len(), 103, "PCL test_filters VoxelGrid: 103 points");
     // PCL: the same grid limited to z in [0.05, 0.1] gives 14 points, the
     // first at (-0.026125, 0.039788).
-    let band: Vec<Point3> = pts.iter().copied().filter(|p| p[2] >= 0.05 && p[2] <= 0.1).collect();
+    let band: Vec<CloudPoint> = pts.iter().copied().filter(|p| p[2] >= 0.05 && p[2] <= 0.1).collect();
     let out = k.voxel_downsample(&band, 0.02).expect("voxel");
     assert_eq!(out.len(), 14);
     assert!((out[0][0] - -0.026125).abs() < 1e-4 && (out[0][1] - 0.039788).abs() < 1e-4, "{:?}", out[0]);
@@ -159,7 +159,7 @@ pub fn voxel_grid_bun0_matches_pcl(k: &dyn Kernels) {
 /// Brute-force oracle: a map from voxel to the f64 mean of its points.
 pub fn voxel_grid_matches_brute_force(k: &dyn Kernels) {
     let mut rng = Lcg(7);
-    let mut pts: Vec<Point3> =
+    let mut pts: Vec<CloudPoint> =
         (0..20_000).map(|_| [rng.next_f32() * 2.0 - 1.0, rng.next_f32() - 0.5, rng.next_f32() * 3.0 + 0.5]).collect();
     pts[5] = [f32::NAN; 3];
     let leaf = 0.05f32;
@@ -195,7 +195,7 @@ pub fn voxel_rejects_bad_leaf_and_partial_nan(k: &dyn Kernels) {
     assert!(matches!(k.voxel_downsample(&bad, 0.1), Err(ComputeError::InvalidInput { field: "points", .. })));
     let far = vec![[0.0, 0.0, f32::INFINITY]];
     assert!(matches!(k.voxel_downsample(&far, 0.1), Err(ComputeError::InvalidInput { field: "points", .. })));
-    assert_eq!(k.voxel_downsample(&[], 0.1).expect("empty"), Vec::<Point3>::new());
+    assert_eq!(k.voxel_downsample(&[], 0.1).expect("empty"), Vec::<CloudPoint>::new());
 }
 
 pub fn window_normals_of_planes(k: &dyn Kernels) {
@@ -264,7 +264,7 @@ fn corner_registration(k: &dyn Kernels, method: IcpMethod, association: Associat
     let normals = k.normals_organized(&target, &NormalParams::default()).expect("normals");
     let truth = known_motion(); // target_from_source
     let source_from_target = truth.inverse();
-    let source: Vec<Point3> = k
+    let source: Vec<CloudPoint> = k
         .stride_downsample(&target, 6)
         .expect("stride")
         .finite_points()
@@ -373,7 +373,7 @@ pub fn ransac_circle_recovers_rim(k: &dyn Kernels) {
     let e1 = normal.cross(&Vector3::x()).normalize();
     let e2 = normal.cross(&e1);
     let r = 0.15;
-    let mut pts: Vec<Point3> = (0..600)
+    let mut pts: Vec<CloudPoint> = (0..600)
         .map(|i| {
             // 240 degrees of rim with 1 mm noise.
             let a = (i as f64 / 600.0) * 240f64.to_radians();

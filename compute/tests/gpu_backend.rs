@@ -14,7 +14,8 @@ use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpTarget};
 use surrogate_compute::normals::NormalParams;
 use surrogate_compute::ransac::{self, CircleParams, RansacParams};
 use surrogate_compute::{
-    BackendChoice, BackendKind, Circle3, Cloud, ComputeError, DepthImage, EdgeMask, Engine, Intrinsics, Kernels, Point3,
+    BackendChoice, BackendKind, Circle3, Cloud, CloudPoint, ComputeError, DepthImage, EdgeMask, Engine, Intrinsics,
+    Kernels,
 };
 
 fn require_gpu() -> bool {
@@ -82,11 +83,11 @@ fn depth(k: &Intrinsics) -> DepthImage {
     DepthImage { width: k.width, height: k.height, depth_m }
 }
 
-fn same(a: &Point3, b: &Point3) -> bool {
+fn same(a: &CloudPoint, b: &CloudPoint) -> bool {
     a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
 }
 
-fn max_abs_diff(a: &[Point3], b: &[Point3]) -> f32 {
+fn max_abs_diff(a: &[CloudPoint], b: &[CloudPoint]) -> f32 {
     a.iter()
         .zip(b)
         .flat_map(|(p, q)| (0..3).map(move |i| (p[i] - q[i]).abs()))
@@ -94,7 +95,7 @@ fn max_abs_diff(a: &[Point3], b: &[Point3]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-fn nan_pattern(a: &[Point3]) -> Vec<bool> {
+fn nan_pattern(a: &[CloudPoint]) -> Vec<bool> {
     a.iter().map(|p| p[0].is_nan()).collect()
 }
 
@@ -117,8 +118,8 @@ fn unproject_and_edges_match_cpu() {
     };
     let (a, b) = (g.project_edges(&mask, &d, &K).expect("gpu"), cpu().project_edges(&mask, &d, &K).expect("cpu"));
     assert_eq!(a.iter().map(|e| (e.u, e.v)).collect::<Vec<_>>(), b.iter().map(|e| (e.u, e.v)).collect::<Vec<_>>());
-    let pa: Vec<Point3> = a.iter().map(|e| e.point).collect();
-    let pb: Vec<Point3> = b.iter().map(|e| e.point).collect();
+    let pa: Vec<CloudPoint> = a.iter().map(|e| e.point).collect();
+    let pb: Vec<CloudPoint> = b.iter().map(|e| e.point).collect();
     assert!(max_abs_diff(&pa, &pb) <= 1e-5);
 }
 
@@ -145,9 +146,9 @@ fn stride_is_a_bit_exact_copy() {
     assert_eq!(g.stride_downsample(&empty, 2).expect("empty"), cpu().stride_downsample(&empty, 2).expect("empty"));
 }
 
-fn random_points(n: usize, seed: u64) -> Vec<Point3> {
+fn random_points(n: usize, seed: u64) -> Vec<CloudPoint> {
     let mut rng = Lcg(seed);
-    let mut pts: Vec<Point3> =
+    let mut pts: Vec<CloudPoint> =
         (0..n).map(|_| [rng.f32() * 2.0 - 1.0, rng.f32() - 0.5, 1.0 + rng.f32() * 2.0]).collect();
     pts[n / 2] = [f32::NAN; 3];
     pts
@@ -166,7 +167,7 @@ fn voxel_grid_matches_cpu() {
 
 /// In f64 via atan2: an f32 acos of a dot product near 1 cannot resolve
 /// angles below ~5e-4 rad.
-fn angle(a: &Point3, b: &Point3) -> f32 {
+fn angle(a: &CloudPoint, b: &CloudPoint) -> f32 {
     let (a, b) = (a.map(f64::from), b.map(f64::from));
     let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
     let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
@@ -191,7 +192,7 @@ fn normals_match_cpu() {
 }
 
 /// An organised target, its normals, and a source moved off it by `truth`.
-fn icp_scene() -> (Cloud, Vec<Point3>, Vec<Point3>, Isometry3<f64>) {
+fn icp_scene() -> (Cloud, Vec<CloudPoint>, Vec<CloudPoint>, Isometry3<f64>) {
     let target = cpu().unproject(&depth(&K), &K).expect("cpu");
     let normals = cpu().normals_organized(&target, &NormalParams::default()).expect("cpu");
     let truth = Isometry3::new(Vector3::new(0.004, -0.003, 0.002), Vector3::new(0.01, -0.008, 0.005));
@@ -249,7 +250,7 @@ fn icp_grid_association_matches_cpu() {
         .expect("cpu");
     let mut rng = Lcg(9);
     let finite = target.finite_points();
-    let source: Vec<Point3> = (0..1000)
+    let source: Vec<CloudPoint> = (0..1000)
         .map(|i| {
             let q = finite[i % finite.len()];
             [q[0] + (rng.f32() - 0.5) * 0.02, q[1] + (rng.f32() - 0.5) * 0.02, q[2] + (rng.f32() - 0.5) * 0.02]

@@ -9,7 +9,7 @@ use common::{cpu, gpu, xyz};
 use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpTarget};
 use surrogate_compute::normals::NormalParams;
 use surrogate_compute::ransac::{self, RansacParams};
-use surrogate_compute::{Circle3, Cloud, DepthImage, EdgeMask, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, Intrinsics, Kernels};
 
 const K: Intrinsics = Intrinsics::KINECT_640X480;
 
@@ -29,7 +29,7 @@ fn scene_depth() -> DepthImage {
     }
 }
 
-fn same_point(a: &Point3, b: &Point3, tol: f32) -> bool {
+fn same_point(a: &CloudPoint, b: &CloudPoint, tol: f32) -> bool {
     let nan_a = a.iter().all(|c| c.is_nan());
     let nan_b = b.iter().all(|c| c.is_nan());
     if nan_a || nan_b {
@@ -125,10 +125,10 @@ fn icp_agrees() {
     // Projective point-to-plane on the organised Kinect scene.
     let scene = scene();
     let normals = c.normals_organized(&scene, &NormalParams::default()).expect("normals");
-    let src: Vec<Point3> = c.stride_downsample(&scene, 8).expect("stride").finite_points();
+    let src: Vec<CloudPoint> = c.stride_downsample(&scene, 8).expect("stride").finite_points();
     let moved =
         nalgebra::Isometry3::new(nalgebra::Vector3::new(0.005, -0.003, 0.004), nalgebra::Vector3::new(0.0, 0.02, 0.01));
-    let src: Vec<Point3> = src
+    let src: Vec<CloudPoint> = src
         .iter()
         .map(|p| {
             let q = moved * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);

@@ -10,7 +10,7 @@ use std::io::{BufRead, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use surrogate_sim::{CameraIntrinsics, FrameTruth, LabelInfo, Pose, Script};
+use surrogate_sim::{FrameTruth, Intrinsics, LabelInfo, Pose, Script};
 
 use crate::FormatError;
 use crate::tum::{self, TumPose, TumWriter};
@@ -51,7 +51,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RecordingError + '_ {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RecordingMeta {
     pub format: String,
-    pub camera: CameraIntrinsics,
+    pub camera: Intrinsics,
     pub base_from_camera: Pose,
     pub depth_units_per_metre: f64,
     pub seed: u64,

@@ -21,7 +21,7 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3 as NPoint3, Vector3};
 use surrogate_compute::normals::NormalParams;
-use surrogate_compute::{BackendChoice, DepthImage, Engine, Intrinsics, Kernels, Point3};
+use surrogate_compute::{BackendChoice, CloudPoint, DepthImage, Engine, Intrinsics, Kernels};
 use surrogate_perception::surface_smoothing::SurfaceSmoothing;
 use surrogate_perception::tracking::{Prediction, TrackAssociation, TrackState, Tracker, TrackerParams};
 use surrogate_sim::{JointKind, NoiseModel, Renderer, Scene, VirtualKinect};
@@ -168,7 +168,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Pre-render: whole-millimetre depth is exact as u16, a quarter of the memory of clouds.
     let mut depths_mm = Vec::with_capacity(args.frames);
     let mut truths = Vec::with_capacity(args.frames);
-    let mut model: Vec<Point3> = Vec::new();
+    let mut model: Vec<CloudPoint> = Vec::new();
     let mut model_indices: Vec<u32> = Vec::new();
     let mut first_cloud = None;
     for i in 0..args.frames {

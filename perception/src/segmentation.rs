@@ -18,7 +18,7 @@ mod selection;
 mod suggest;
 
 pub use normals::normals_for_selection;
-pub use selection::{PixelRect, SelectOp, Selection, ViewCamera};
+pub use selection::{PixelRect, SelectOp, Selection, ViewCamera, check_rect};
 pub use suggest::{SuggestParams, Suggestion, SuggestionCursor, suggest_segments};
 
 use surrogate_compute::ComputeError;
@@ -54,7 +54,7 @@ impl SegmentationError {
 /// the extreme points along 13 directions (the axes, face and body diagonals): never larger
 /// than the true diameter, and within a few per cent of it for the compact sets a supervisor
 /// selects. O(n), unlike the exact O(n²).
-pub(crate) fn approx_diameter_m(cloud_points: &[surrogate_compute::Point3], idx: impl Iterator<Item = u32>) -> f64 {
+pub(crate) fn approx_diameter_m(cloud_points: &[surrogate_compute::CloudPoint], idx: impl Iterator<Item = u32>) -> f64 {
     const DIRS: [[f64; 3]; 13] = [
         [1.0, 0.0, 0.0],
         [0.0, 1.0, 0.0],

@@ -16,7 +16,7 @@
 
 use rayon::prelude::*;
 use surrogate_compute::types::is_finite;
-use surrogate_compute::{Cloud, Point3};
+use surrogate_compute::{Cloud, CloudPoint};
 
 use crate::window_normals::PixelBox;
 
@@ -66,10 +66,10 @@ impl SurfaceSmoothing {
 /// count as not flat, so pixels within `radius_px` of where normals stop keep their points.
 pub(crate) fn project_onto_local_planes(
     cloud: &Cloud,
-    normals: &[Point3],
+    normals: &[CloudPoint],
     b: PixelBox,
     s: &SurfaceSmoothing,
-    out: &mut [Point3],
+    out: &mut [CloudPoint],
 ) {
     let w = cloud.width as usize;
     let (u0, u1) = (b.u0 as usize, (b.u0 + b.width) as usize);
@@ -88,13 +88,13 @@ pub(crate) fn project_onto_local_planes(
 
 fn project_one(
     cloud: &Cloud,
-    normals: &[Point3],
+    normals: &[CloudPoint],
     u: i64,
     v: i64,
     r: i64,
     min_cos: f32,
     s: &SurfaceSmoothing,
-) -> Point3 {
+) -> CloudPoint {
     let (w, h) = (cloud.width as i64, cloud.height as i64);
     let i = (v * w + u) as usize;
     let p = cloud.points[i];
@@ -167,7 +167,7 @@ mod tests {
             .expect("unproject")
     }
 
-    fn smoothed(cloud: &Cloud, s: &SurfaceSmoothing) -> Vec<Point3> {
+    fn smoothed(cloud: &Cloud, s: &SurfaceSmoothing) -> Vec<CloudPoint> {
         let normals = CpuBackend::new().normals_organized(cloud, &NormalParams::default()).expect("normals");
         let mut out = vec![[f32::NAN; 3]; cloud.points.len()];
         let b = PixelBox { u0: 0, v0: 0, width: cloud.width, height: cloud.height };
@@ -175,7 +175,7 @@ mod tests {
         out
     }
 
-    fn plane_rms_mm(points: &[Point3], pixels: impl Iterator<Item = usize>, n: [f64; 3]) -> f64 {
+    fn plane_rms_mm(points: &[CloudPoint], pixels: impl Iterator<Item = usize>, n: [f64; 3]) -> f64 {
         let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         let (mut sum, mut count) = (0.0, 0);
         for i in pixels {
@@ -235,7 +235,7 @@ mod tests {
             .unproject(&DepthImage { width: K.width, height: K.height, depth_m: depth }, &K)
             .expect("unproject");
         let fold = K.cx.round() as usize;
-        let moved = |out: &[Point3]| {
+        let moved = |out: &[CloudPoint]| {
             let mut largest = 0.0f32;
             for v in 50..430 {
                 for u in fold - 1..=fold + 1 {

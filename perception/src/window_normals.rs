@@ -2,7 +2,7 @@
 //! tracker read normals only there, and a 640x480 frame's full normals cost several times
 //! the work that uses them.
 
-use surrogate_compute::{Cloud, ComputeError, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, ComputeError, Kernels};
 
 /// A box of pixels, `u0..u0 + width` by `v0..v0 + height`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,7 +46,7 @@ pub(crate) fn normals_in_box(
     cloud: &Cloud,
     b: PixelBox,
     params: &surrogate_compute::normals::NormalParams,
-    out: &mut [Point3],
+    out: &mut [CloudPoint],
 ) -> Result<(), ComputeError> {
     let w = cloud.width as usize;
     let g = params.window_radius_px;

@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use surrogate_compute::normals::NormalParams;
-use surrogate_compute::{Cloud, DepthImage, Intrinsics, Kernels, Plane, Point3};
+use surrogate_compute::{Cloud, CloudPoint, DepthImage, Intrinsics, Kernels, Plane};
 use surrogate_perception::segmentation::{
     PixelRect, SegmentationError, SelectOp, Selection, SuggestParams, Suggestion, SuggestionCursor, ViewCamera,
     normals_for_selection, suggest_segments,
@@ -363,7 +363,7 @@ struct SimFrame {
     frame: RenderedFrame,
     camera: VirtualKinect,
     cloud: Cloud,
-    normals: Vec<Point3>,
+    normals: Vec<CloudPoint>,
 }
 
 /// Layout `layout` (0 = the default busy box) with every joint at a random value.
@@ -651,7 +651,7 @@ fn selection_normals_match_full_frame(k: &dyn Kernels) {
         .expect("select");
     let roi = normals_for_selection(k, &f.cloud, &sel, &NormalParams::default()).expect("roi normals");
     assert_eq!(roi.len(), f.normals.len());
-    let same = |a: &Point3, b: &Point3| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let same = |a: &CloudPoint, b: &CloudPoint| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
     let mut checked = 0;
     for i in sel.indices() {
         assert!(same(&roi[i as usize], &f.normals[i as usize]), "pixel {i}");

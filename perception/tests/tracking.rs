@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Point3 as NPoint3, Vector3};
 use surrogate_compute::normals::NormalParams;
-use surrogate_compute::{Cloud, DepthImage, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, DepthImage, Intrinsics, Kernels};
 use surrogate_perception::surface_smoothing::SurfaceSmoothing;
 use surrogate_perception::tracking::{Prediction, TrackState, TrackUpdate, Tracker, TrackerParams, TrackingError};
 use surrogate_sim::{Renderer, Scene, VirtualKinect};
@@ -31,7 +31,7 @@ struct Sequence {
     /// The segment: the mechanism's moving parts' pixels with depth in frame 0.
     model_indices: Vec<u32>,
     /// Their points as measured.
-    model: Vec<Point3>,
+    model: Vec<CloudPoint>,
     frames: Vec<LiveFrame>,
 }
 
@@ -93,7 +93,7 @@ fn lever_sequence() -> &'static Sequence {
     })
 }
 
-fn centroid(points: &[Point3]) -> NPoint3<f64> {
+fn centroid(points: &[CloudPoint]) -> NPoint3<f64> {
     let mut c = Vector3::zeros();
     for p in points {
         c += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
@@ -508,7 +508,7 @@ fn soda_box_lifted(seed: u64, speed_m_per_s: f64) -> f64 {
                 })
                 .collect();
             assert!(top.len() > 2000, "the top face shows {} pixels", top.len());
-            let points: Vec<Point3> = top.iter().map(|&j| cloud.points[j as usize]).collect();
+            let points: Vec<CloudPoint> = top.iter().map(|&j| cloud.points[j as usize]).collect();
             let c = centroid(&points);
             segment_from_centroid = Isometry3::translation(c.x, c.y, c.z);
             Tracker::from_organized(cpu(), &cloud, &top, TrackerParams::default()).expect("tracker")

@@ -30,7 +30,7 @@ use surrogate_planner::robot::RobotModel;
 use surrogate_planner::rrt::{RrtOptions, plan};
 use surrogate_planner::scene::{WorldOptions, build_world};
 use surrogate_planner::{Planner, PlannerConfig};
-use surrogate_sim::{BusyBoxParams, CameraIntrinsics, HeadPose, NoiseModel, Renderer, Scene, VirtualKinect};
+use surrogate_sim::{BusyBoxParams, HeadPose, Intrinsics, NoiseModel, Renderer, Scene, VirtualKinect};
 
 /// What a task asks of a mechanism.
 struct Task {
@@ -79,7 +79,7 @@ impl BusyBox {
 
 fn render(layout: &Layout) -> Result<BusyBox, Box<dyn std::error::Error>> {
     let scene = Scene::busy_box(&layout.params)?;
-    let kinect = VirtualKinect::pr2_head(layout.head, CameraIntrinsics::KINECT, NoiseModel::kinect())?;
+    let kinect = VirtualKinect::pr2_head(layout.head, Intrinsics::KINECT_640X480, NoiseModel::kinect())?;
     Ok(BusyBox::from_scene(scene, kinect, 7))
 }
 
@@ -238,7 +238,7 @@ fn run_task(
 /// Moving-part pixels of every mechanism (noise off), to check everything stays in view.
 fn in_view(layout: &Layout) -> Result<String, Box<dyn std::error::Error>> {
     let scene = Scene::busy_box(&layout.params)?;
-    let kinect = VirtualKinect::pr2_head(layout.head, CameraIntrinsics::KINECT, NoiseModel::off())?;
+    let kinect = VirtualKinect::pr2_head(layout.head, Intrinsics::KINECT_640X480, NoiseModel::off())?;
     let frame = Renderer::new(kinect).render(&scene, 0, 0.0, 0);
     let counts: Vec<String> = scene
         .mechanisms

@@ -9,7 +9,7 @@
 use bytes::Bytes;
 use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternion, Vector3 as NVector3};
 use surrogate_compute::types::{MAX_COORD_M, is_finite};
-use surrogate_compute::{Cloud, DepthImage, Intrinsics, Point3};
+use surrogate_compute::{Cloud, CloudPoint, DepthImage, Intrinsics};
 
 use crate::v1::{CameraInfo, Image, PointCloud2, PointField, PointFieldDatatype, Quaternion, Transform, Vector3};
 
@@ -49,7 +49,7 @@ pub const OUTPUT_POINT_STEP: u32 = 12;
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecodedCloud {
     pub cloud: Cloud,
-    pub normals: Option<Vec<Point3>>,
+    pub normals: Option<Vec<CloudPoint>>,
 }
 
 impl TryFrom<&PointCloud2> for DecodedCloud {
@@ -240,7 +240,7 @@ fn field_names(msg: &PointCloud2) -> String {
 }
 
 /// A point is finite and within `MAX_COORD_M`, or all NaN (invalid pixel).
-fn checked_point(p: [f64; 3], name: &str, i: usize, u: usize, v: usize) -> Result<Point3> {
+fn checked_point(p: [f64; 3], name: &str, i: usize, u: usize, v: usize) -> Result<CloudPoint> {
     if p.iter().all(|c| c.is_nan()) {
         return Ok([f32::NAN; 3]);
     }
@@ -266,7 +266,7 @@ fn checked_point(p: [f64; 3], name: &str, i: usize, u: usize, v: usize) -> Resul
 
 /// Normals are normalised; NaN (in any component) or zero length means
 /// "unknown" and becomes all NaN; infinities are corrupt data.
-fn checked_normal(n: [f64; 3], name: &str, i: usize) -> Result<Point3> {
+fn checked_normal(n: [f64; 3], name: &str, i: usize) -> Result<CloudPoint> {
     if n.iter().any(|c| c.is_infinite()) {
         return Err(ConversionError::new(
             format!("{name}.data"),
@@ -287,7 +287,7 @@ fn checked_normal(n: [f64; 3], name: &str, i: usize) -> Result<Point3> {
 pub fn encode_points(
     width: u32,
     height: u32,
-    points: &[Point3],
+    points: &[CloudPoint],
     frame_id: &str,
     timestamp: Option<prost_types::Timestamp>,
 ) -> PointCloud2 {
@@ -325,7 +325,11 @@ pub fn encode_cloud(cloud: &Cloud, frame_id: &str, timestamp: Option<prost_types
 }
 
 /// Encode an unorganised list of points (height 1).
-pub fn encode_unorganized(points: &[Point3], frame_id: &str, timestamp: Option<prost_types::Timestamp>) -> PointCloud2 {
+pub fn encode_unorganized(
+    points: &[CloudPoint],
+    frame_id: &str,
+    timestamp: Option<prost_types::Timestamp>,
+) -> PointCloud2 {
     encode_points(points.len() as u32, 1, points, frame_id, timestamp)
 }
 
@@ -334,8 +338,8 @@ pub fn encode_unorganized(points: &[Point3], frame_id: &str, timestamp: Option<p
 pub fn encode_points_with_normals(
     width: u32,
     height: u32,
-    points: &[Point3],
-    normals: &[Point3],
+    points: &[CloudPoint],
+    normals: &[CloudPoint],
     frame_id: &str,
 ) -> PointCloud2 {
     let mut data = Vec::with_capacity(points.len() * 24);
@@ -477,7 +481,7 @@ pub fn decode_intrinsics(info: &CameraInfo, name: &str) -> Result<Intrinsics> {
     }
     let k =
         Intrinsics { width, height, fx: fx / bx as f64, fy: fy / by as f64, cx: cx / bx as f64, cy: cy / by as f64 };
-    k.validate().map_err(|e| ConversionError::new(format!("{name}.k"), e.to_string()))?;
+    surrogate_compute::check_intrinsics(&k).map_err(|e| ConversionError::new(format!("{name}.k"), e.to_string()))?;
     Ok(k)
 }
 
@@ -560,7 +564,7 @@ pub fn matrix_row_major(iso: &Isometry3<f64>) -> Vec<f64> {
 mod tests {
     use super::*;
 
-    fn cloud(points: &[Point3]) -> PointCloud2 {
+    fn cloud(points: &[CloudPoint]) -> PointCloud2 {
         encode_unorganized(points, "cam", None)
     }
 

@@ -122,7 +122,7 @@ impl SimulatorService for SimulatorApi {
     async fn get_scene(&self, _req: Request<GetSceneRequest>) -> Result<Response<GetSceneResponse>, Status> {
         let sim = self.sim()?;
         let (scene, next_frame_index, time_s) = sim.snapshot();
-        let intrinsics = wire::intrinsics_of(&sim.camera().intrinsics);
+        let intrinsics = sim.camera().intrinsics;
         Ok(Response::new(GetSceneResponse {
             mechanisms: mechanisms(&scene, sim),
             labels: sim

@@ -16,8 +16,8 @@ pub use hub::{Session, WatchEvent, Watcher};
 pub use journal::{JOURNAL_FORMAT, Journal, JournalEntry};
 pub use model::{
     Affordance, AutoStep, AutonomyLevel, Change, Command, CommandKind, EstimateSummary, GraspSummary,
-    HypothesisSummary, JointType, MAX_AUTO_STEPS_PER_COMMAND, Phase, PixelRect, PlanSummary, Progress, RectOp,
-    SelectionStep, StallMemory, SuggestionSummary, Update, ViewCamera, WorldModel, WorldState,
+    HypothesisSummary, Intrinsics, JointKind, MAX_AUTO_STEPS_PER_COMMAND, Phase, PixelRect, PlanSummary, Progress,
+    SelectOp, SelectionStep, StallMemory, SuggestionSummary, Update, ViewCamera, WorldModel, WorldState,
 };
 pub use review::{Review, ReviewStep, review, state_at};
 

@@ -11,7 +11,7 @@ fn rect() -> PixelRect {
 
 fn affordance() -> Affordance {
     Affordance {
-        joint: JointType::Revolute,
+        joint: JointKind::Revolute,
         axis_point_m: [0.8, 0.1, 0.9],
         axis_direction: [0.0, 0.0, 2.0],
         grasp_point_m: [0.75, 0.05, 0.95],
@@ -88,7 +88,7 @@ impl Sup {
     /// One rectangle, its selection and suggestions, then whatever the robot does by itself
     /// at the current level.
     fn select_and_let_the_robot_work(&mut self) {
-        self.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+        self.cmd(Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
         self.s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
         self.s.update(&suggestions()).unwrap();
         run_robot(&self.s);
@@ -177,7 +177,7 @@ fn manual_level_the_supervisor_sets_segment_axis_and_grasp() {
     let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
     let s = sup.s.clone();
     sup.cmd(Command::TakeControl).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    sup.cmd(Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
     assert_eq!(s.next_automatic_step(), None, "manual: the robot does nothing by itself");
     sup.cmd(Command::AcceptSegment).unwrap();
@@ -234,9 +234,9 @@ fn out_of_order_commands_say_what_state_the_task_is_in() {
     // Bad input names the field.
     let bad = PixelRect { u_max: 50.0, ..rect() };
     assert!(
-        matches!(sup.cmd(Command::Select { op: RectOp::Add, rect: bad, view: None }), Err(SessionError::InvalidArgument { field, .. }) if field == "rect.u_max")
+        matches!(sup.cmd(Command::Select { op: SelectOp::Add, rect: bad, view: None }), Err(SessionError::InvalidArgument { field, .. }) if field == "rect.u_max")
     );
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    sup.cmd(Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     sup.s.update(&Update::Selection { frame_id: 1, selection_id: 1, points: 10 }).unwrap();
     sup.cmd(Command::AcceptSegment).unwrap();
     let nan = Affordance { axis_point_m: [f64::NAN, 0.0, 0.0], ..affordance() };
@@ -257,12 +257,12 @@ fn out_of_order_commands_say_what_state_the_task_is_in() {
 fn a_retried_command_acts_once() {
     let s = Session::in_memory();
     s.command("alice", "take", &Command::TakeControl).unwrap();
-    let first = s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    let first = s.command("alice", "sel-1", &Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     assert!(first.is_some());
     let v = s.snapshot().version;
     for _ in 0..3 {
         assert_eq!(
-            s.command("alice", "sel-1", &Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap(),
+            s.command("alice", "sel-1", &Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap(),
             None
         );
     }
@@ -277,7 +277,7 @@ fn a_retried_command_acts_once() {
 fn a_client_without_control_is_refused() {
     let s = Session::in_memory();
     assert!(matches!(
-        s.command("bob", "b1", &Command::Select { op: RectOp::Add, rect: rect(), view: None }),
+        s.command("bob", "b1", &Command::Select { op: SelectOp::Add, rect: rect(), view: None }),
         Err(SessionError::PermissionDenied(_))
     ));
     s.command("alice", "a1", &Command::TakeControl).unwrap();
@@ -468,7 +468,7 @@ fn stowing_the_arm_waits_for_no_plan_holds_planning_back_and_cancel_stops_it() {
     assert!(s.snapshot().stowing);
     // Nothing plans or moves meanwhile, and the robot takes no step of its own.
     assert!(matches!(sup.cmd(Command::StowArm), Err(SessionError::FailedPrecondition { .. })));
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    sup.cmd(Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     s.update(&Update::Selection { frame_id: 8, selection_id: 2, points: 9000 }).unwrap();
     s.update(&suggestions()).unwrap();
     s.auto_step(AutoStep::AcceptSegment).unwrap();
@@ -503,7 +503,7 @@ async fn two_watchers_see_the_same_versions_and_a_slow_one_gets_a_snapshot() {
     }
     s.command("alice", "t", &Command::TakeControl).unwrap();
     for i in 0..10 {
-        s.command("alice", &format!("s{i}"), &Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+        s.command("alice", &format!("s{i}"), &Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     }
     let (va, vb) = (versions(&mut a, 11).await, versions(&mut b, 11).await);
     assert_eq!(va, (1..=11).collect::<Vec<u64>>());
@@ -546,7 +546,7 @@ fn any_command() -> impl Strategy<Value = Command> {
         ]
         .prop_map(Command::SetAutonomy),
         (0u8..4, -10.0f64..700.0, -10.0f64..500.0, 0.0f64..200.0).prop_map(|(op, u, v, w)| Command::Select {
-            op: [RectOp::Add, RectOp::Intersect, RectOp::Remove, RectOp::Clear][op as usize],
+            op: [SelectOp::Add, SelectOp::Intersect, SelectOp::Remove, SelectOp::Clear][op as usize],
             rect: PixelRect { u_min: u, v_min: v, u_max: u + w, v_max: v + w },
             view: None,
         }),
@@ -714,7 +714,7 @@ fn what_is_allowed_is_the_state_machines_rule_where_a_copy_of_it_would_differ() 
     let s = sup.s.clone();
     sup.cmd(Command::TakeControl).unwrap();
     // Manual: the selection is the segment, but only once it holds points.
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    sup.cmd(Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 0 }).unwrap();
     assert!(!allowed(&s).contains(&K::AcceptSegment));
     assert!(sup.cmd(Command::AcceptSegment).is_err());
@@ -745,7 +745,7 @@ fn what_is_allowed_is_the_state_machines_rule_where_a_copy_of_it_would_differ() 
 fn a_state_read_back_has_what_it_allows_recomputed_and_one_written_before_reads_too() {
     let mut sup = Sup { s: Session::in_memory(), client: "alice", n: 0 };
     sup.cmd(Command::TakeControl).unwrap();
-    sup.cmd(Command::Select { op: RectOp::Add, rect: rect(), view: None }).unwrap();
+    sup.cmd(Command::Select { op: SelectOp::Add, rect: rect(), view: None }).unwrap();
     let st = sup.s.snapshot();
     assert!(st.frame_frozen);
     let mut json = serde_json::to_value(&*st).unwrap();

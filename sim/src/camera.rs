@@ -6,36 +6,22 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::{SimError, finite, positive};
 
-/// Pinhole intrinsics of the RGB (and registered depth) image, in pixels.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct CameraIntrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
+pub use surrogate_types::Intrinsics;
 
-impl CameraIntrinsics {
-    /// The Kinect v1 RGB camera as ROS's default calibration has it (640x480, f = 525 px).
-    pub const KINECT: CameraIntrinsics =
-        CameraIntrinsics { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5 };
-
-    /// Rejects empty or huge images and non-finite or non-positive focal lengths.
-    pub fn validate(&self) -> Result<(), SimError> {
-        if self.width == 0 || self.width > 8192 {
-            return Err(SimError::invalid("intrinsics.width", format!("{} not in 1..=8192", self.width)));
-        }
-        if self.height == 0 || self.height > 8192 {
-            return Err(SimError::invalid("intrinsics.height", format!("{} not in 1..=8192", self.height)));
-        }
-        positive("intrinsics.fx", self.fx)?;
-        positive("intrinsics.fy", self.fy)?;
-        finite("intrinsics.cx", self.cx)?;
-        finite("intrinsics.cy", self.cy)?;
-        Ok(())
+/// Rejects intrinsics the renderer cannot use: empty or huge images, non-finite or
+/// non-positive focal lengths, a non-finite principal point.
+pub fn check_intrinsics(k: &Intrinsics) -> Result<(), SimError> {
+    if k.width == 0 || k.width > 8192 {
+        return Err(SimError::invalid("intrinsics.width", format!("{} not in 1..=8192", k.width)));
     }
+    if k.height == 0 || k.height > 8192 {
+        return Err(SimError::invalid("intrinsics.height", format!("{} not in 1..=8192", k.height)));
+    }
+    positive("intrinsics.fx", k.fx)?;
+    positive("intrinsics.fy", k.fy)?;
+    finite("intrinsics.cx", k.cx)?;
+    finite("intrinsics.cy", k.cy)?;
+    Ok(())
 }
 
 /// Kinect v1 depth error model. Every effect can be switched off on its own (see each field).
@@ -260,7 +246,7 @@ pub fn pr2_base_from_kinect_optical(head: HeadPose) -> Isometry3<f64> {
 /// A Kinect v1 placed in the robot's `base_link` frame.
 #[derive(Debug, Clone)]
 pub struct VirtualKinect {
-    pub intrinsics: CameraIntrinsics,
+    pub intrinsics: Intrinsics,
     /// p_in_base = base_from_camera * p_in_camera, camera = RGB optical frame.
     pub base_from_camera: Isometry3<f64>,
     pub noise: NoiseModel,
@@ -268,12 +254,8 @@ pub struct VirtualKinect {
 
 impl VirtualKinect {
     /// Validates intrinsics, pose and noise model.
-    pub fn new(
-        intrinsics: CameraIntrinsics,
-        base_from_camera: Isometry3<f64>,
-        noise: NoiseModel,
-    ) -> Result<Self, SimError> {
-        intrinsics.validate()?;
+    pub fn new(intrinsics: Intrinsics, base_from_camera: Isometry3<f64>, noise: NoiseModel) -> Result<Self, SimError> {
+        check_intrinsics(&intrinsics)?;
         let t = base_from_camera.translation.vector;
         let q = base_from_camera.rotation.coords;
         if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
@@ -284,7 +266,7 @@ impl VirtualKinect {
     }
 
     /// PR2 head mount looking at the default busy box.
-    pub fn pr2_head(head: HeadPose, intrinsics: CameraIntrinsics, noise: NoiseModel) -> Result<Self, SimError> {
+    pub fn pr2_head(head: HeadPose, intrinsics: Intrinsics, noise: NoiseModel) -> Result<Self, SimError> {
         head.validate()?;
         VirtualKinect::new(intrinsics, pr2_base_from_kinect_optical(head), noise)
     }
@@ -293,7 +275,7 @@ impl VirtualKinect {
     /// intrinsics, [`NoiseModel::kinect`].
     pub fn default_pr2() -> Self {
         VirtualKinect {
-            intrinsics: CameraIntrinsics::KINECT,
+            intrinsics: Intrinsics::KINECT_640X480,
             base_from_camera: pr2_base_from_kinect_optical(HeadPose::DEFAULT),
             noise: NoiseModel::kinect(),
         }

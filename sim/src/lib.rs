@@ -22,7 +22,7 @@ pub mod render;
 pub mod scene;
 pub mod truth;
 
-pub use camera::{CameraIntrinsics, HeadPose, NoiseModel, VirtualKinect, pr2_base_from_kinect_optical};
+pub use camera::{HeadPose, Intrinsics, NoiseModel, VirtualKinect, check_intrinsics, pr2_base_from_kinect_optical};
 pub use error::SimError;
 pub use motion::{JointTrajectory, Script};
 pub use render::{RenderedFrame, Renderer};

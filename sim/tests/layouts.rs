@@ -78,11 +78,11 @@ fn params_round_trip_and_bad_params_name_the_field() {
 
 #[test]
 fn right_arm_reach_preset_is_valid_and_in_view() {
-    use surrogate_sim::{CameraIntrinsics, HeadPose, Renderer, VirtualKinect};
+    use surrogate_sim::{HeadPose, Intrinsics, Renderer, VirtualKinect};
     assert_eq!(BusyBoxParams::default().with_robot_moved_by(0.0, 0.0), BusyBoxParams::default());
     let params = BusyBoxParams::right_arm_reach();
     let scene = Scene::busy_box(&params).expect("the preset is valid");
-    let kinect = VirtualKinect::pr2_head(HeadPose::RIGHT_ARM_REACH, CameraIntrinsics::KINECT, NoiseModel::off())
+    let kinect = VirtualKinect::pr2_head(HeadPose::RIGHT_ARM_REACH, Intrinsics::KINECT_640X480, NoiseModel::off())
         .expect("head pose within limits");
     let frame = Renderer::new(kinect).render(&scene, 0, 0.0, 0);
     for m in &scene.mechanisms {

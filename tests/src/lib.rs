@@ -7,7 +7,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use anyhow::Context as _;
-use surrogate_compute::{BackendChoice, ComputeError, Engine, Point3};
+use surrogate_compute::{BackendChoice, CloudPoint, ComputeError, Engine};
 use surrogate_proto::convert;
 use surrogate_proto::v1::PointCloud2;
 use surrogate_proto::v1::frame_service_client::FrameServiceClient;
@@ -170,8 +170,8 @@ pub async fn server_or_skip(choice: BackendChoice) -> anyhow::Result<Option<Test
 pub struct TestCloud {
     pub width: u32,
     pub height: u32,
-    pub points: Vec<Point3>,
-    pub normals: Option<Vec<Point3>>,
+    pub points: Vec<CloudPoint>,
+    pub normals: Option<Vec<CloudPoint>>,
 }
 
 impl TestCloud {

@@ -3,7 +3,7 @@
 //! one a good call still succeeds: the server survived.
 
 use bytes::Bytes;
-use surrogate_compute::{BackendChoice, Intrinsics, Point3};
+use surrogate_compute::{BackendChoice, CloudPoint, Intrinsics};
 use surrogate_proto::convert;
 use surrogate_proto::v1::downsample_request::Method;
 use surrogate_proto::v1::perception_service_client::PerceptionServiceClient;
@@ -31,7 +31,7 @@ struct Case {
     contains: &'static str,
 }
 
-fn set_point(msg: &PointCloud2, i: usize, p: Point3) -> PointCloud2 {
+fn set_point(msg: &PointCloud2, i: usize, p: CloudPoint) -> PointCloud2 {
     let mut data = msg.data.to_vec();
     let at = i * msg.point_step as usize;
     for (k, c) in p.iter().enumerate() {

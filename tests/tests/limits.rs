@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use surrogate_compute::{BackendChoice, Point3};
+use surrogate_compute::{BackendChoice, CloudPoint};
 use surrogate_proto::convert;
 use surrogate_proto::v1::downsample_request::Method;
 use surrogate_proto::v1::{DownsampleRequest, FitPlanesRequest, VoxelGrid};
@@ -15,7 +15,7 @@ use tonic_health::pb::health_check_response::ServingStatus;
 const CAP: usize = 1024 * 1024;
 
 fn voxel_request(n: usize) -> DownsampleRequest {
-    let pts: Vec<Point3> = (0..n).map(|i| [(i % 100) as f32 * 0.01, 0.0, 1.0]).collect();
+    let pts: Vec<CloudPoint> = (0..n).map(|i| [(i % 100) as f32 * 0.01, 0.0, 1.0]).collect();
     DownsampleRequest {
         cloud: Some(convert::encode_unorganized(&pts, "cam", None)),
         method: Some(Method::VoxelGrid(VoxelGrid { leaf_size_m: 0.05 })),

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use surrogate_compute::{Intrinsics, Point3};
+use surrogate_compute::{CloudPoint, Intrinsics};
 use surrogate_proto::convert;
 use surrogate_proto::v1::downsample_request::Method;
 use surrogate_proto::v1::perception_service_client::PerceptionServiceClient;
@@ -310,7 +310,7 @@ struct Clouds {
 struct Loaded {
     width: u32,
     height: u32,
-    points: Vec<Point3>,
+    points: Vec<CloudPoint>,
 }
 
 impl Clouds {
@@ -548,7 +548,7 @@ async fn check_milk(c: &mut PerceptionServiceClient<Channel>, clouds: &Clouds, d
             Translation3::new(0.03, 0.0, 0.0),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 10f64.to_radians()),
         );
-        let moved: Vec<Point3> = milk
+        let moved: Vec<CloudPoint> = milk
             .points
             .iter()
             .map(|p| {

@@ -4,7 +4,7 @@
 
 use std::process::Command as Process;
 
-use surrogate_session::{AutonomyLevel, Command, PixelRect, RectOp, Session, Update, WorldState};
+use surrogate_session::{AutonomyLevel, Command, PixelRect, SelectOp, Session, Update, WorldState};
 
 fn cli(args: &[&str]) -> std::process::Output {
     Process::new(env!("CARGO_BIN_EXE_surrogate-cli")).args(args).output().unwrap()
@@ -19,7 +19,7 @@ fn review_prints_each_input_and_the_state_at_a_version() {
         s.command("alice", "a1", &Command::TakeControl).unwrap();
         s.command("alice", "a2", &Command::SetAutonomy(AutonomyLevel::Suggest)).unwrap();
         let rect = PixelRect { u_min: 100.0, v_min: 80.0, u_max: 180.0, v_max: 160.0 };
-        s.command("alice", "a3", &Command::Select { op: RectOp::Add, rect, view: None }).unwrap();
+        s.command("alice", "a3", &Command::Select { op: SelectOp::Add, rect, view: None }).unwrap();
         s.update(&Update::Selection { frame_id: 7, selection_id: 1, points: 9000 }).unwrap();
         s.snapshot()
     };

@@ -12,7 +12,7 @@ use crate::error::{ComputeError, Result};
 use crate::icp::{self, Association, IcpParams, IcpResult, IcpSums, IcpTarget};
 use crate::normals::{self, NAN3, NormalParams};
 use crate::ransac;
-use crate::types::{Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Point3, is_finite};
+use crate::types::{Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, EdgePoint, Intrinsics, is_finite};
 use crate::voxel;
 
 /// The k-d tree for nearest-neighbour ICP. Small leaves: a query then scans
@@ -41,7 +41,7 @@ impl CpuBackend {
 
 /// The CPU twin of `unproject.wgsl` for one pixel.
 #[inline]
-pub fn unproject_pixel(u: u32, v: u32, z: f32, k: &KF32) -> Point3 {
+pub fn unproject_pixel(u: u32, v: u32, z: f32, k: &KF32) -> CloudPoint {
     if !(z > 0.0 && z.is_finite()) {
         return NAN3;
     }
@@ -68,7 +68,7 @@ impl From<&Intrinsics> for KF32 {
 /// Projective lookup (twin of `icp_reduce.wgsl`'s association): the pixel
 /// index a point in the optical frame falls on.
 #[inline]
-pub fn project_to_index(m: Point3, k: &KF32) -> Option<usize> {
+pub fn project_to_index(m: CloudPoint, k: &KF32) -> Option<usize> {
     if !(m[2] > 0.0) {
         return None;
     }
@@ -82,7 +82,7 @@ pub fn project_to_index(m: Point3, k: &KF32) -> Option<usize> {
 
 /// Apply a row-major 3x4 pose in `f32` (twin of the shaders' `transform`).
 #[inline]
-pub fn transform(r: &[[f32; 4]; 3], p: &Point3) -> Point3 {
+pub fn transform(r: &[[f32; 4]; 3], p: &CloudPoint) -> CloudPoint {
     [
         r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + r[0][3],
         r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + r[1][3],
@@ -91,7 +91,7 @@ pub fn transform(r: &[[f32; 4]; 3], p: &Point3) -> Point3 {
 }
 
 /// Shared argument checks for the scoring kernels.
-pub fn validate_scoring(points: &[Point3], n_models: usize, models_finite: bool, threshold_m: f32) -> Result<()> {
+pub fn validate_scoring(points: &[CloudPoint], n_models: usize, models_finite: bool, threshold_m: f32) -> Result<()> {
     crate::types::validate_points(points, "points", true)?;
     if !(threshold_m.is_finite() && threshold_m > 0.0) {
         return Err(ComputeError::invalid("distance_threshold_m", format!("{threshold_m} must be finite and > 0")));
@@ -215,14 +215,14 @@ impl Kernels for CpuBackend {
         Ok(Cloud { width: ow, height: oh, points })
     }
 
-    fn voxel_downsample(&self, points: &[Point3], leaf_m: f32) -> Result<Vec<Point3>> {
+    fn voxel_downsample(&self, points: &[CloudPoint], leaf_m: f32) -> Result<Vec<CloudPoint>> {
         voxel::validate_leaf(leaf_m)?;
         crate::types::validate_points(points, "points", true)?;
         let inv = 1.0 / leaf_m;
         voxel::centroids_by(points, |i| voxel::voxel_of(&points[i], inv))
     }
 
-    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<Point3>> {
+    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<CloudPoint>> {
         validate_normals_input(cloud, params)?;
         let planes = normals::CloudPlanes::new(cloud);
         let mut out = vec![NAN3; cloud.points.len()];
@@ -232,7 +232,7 @@ impl Kernels for CpuBackend {
         Ok(out)
     }
 
-    fn icp(&self, source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
+    fn icp(&self, source: &[CloudPoint], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
         icp::validate(source, target, params)?;
         let tpts = &target.cloud.points;
         let tn = target.normals;
@@ -242,7 +242,7 @@ impl Kernels for CpuBackend {
         let nn = match target.association {
             Association::NearestNeighbor => {
                 let idx: Vec<u32> = (0..tpts.len() as u32).filter(|&i| is_finite(&tpts[i as usize])).collect();
-                let pts: Vec<Point3> = idx.iter().map(|&i| tpts[i as usize]).collect();
+                let pts: Vec<CloudPoint> = idx.iter().map(|&i| tpts[i as usize]).collect();
                 Some((NnTree::new_from_slice(&pts), idx))
             }
             Association::Projective(_) => None,
@@ -309,7 +309,7 @@ impl Kernels for CpuBackend {
         })
     }
 
-    fn score_planes(&self, points: &[Point3], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>> {
+    fn score_planes(&self, points: &[CloudPoint], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>> {
         validate_scoring(points, planes.len(), planes.iter().flatten().all(|v| v.is_finite()), threshold_m)?;
         let soa = Soa::new(points);
         Ok(soa.count_per_model(planes.len(), |chunk, counts| {
@@ -325,7 +325,7 @@ impl Kernels for CpuBackend {
         }))
     }
 
-    fn score_circles(&self, points: &[Point3], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
+    fn score_circles(&self, points: &[CloudPoint], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
         let finite =
             circles.iter().all(|c| c.center.iter().chain(&c.normal).all(|v| v.is_finite()) && c.radius_m.is_finite());
         validate_scoring(points, circles.len(), finite, threshold_m)?;
@@ -357,7 +357,7 @@ struct SoaChunk<'a> {
 }
 
 impl Soa {
-    fn new(points: &[Point3]) -> Self {
+    fn new(points: &[CloudPoint]) -> Self {
         // Non-finite points become NaN in every coordinate: every comparison
         // with NaN is false, so they never count.
         let mut s = Soa {

@@ -37,7 +37,7 @@ use crate::cpu::{self, KF32};
 use crate::error::{ComputeError, Result};
 use crate::icp::{self, ICP_SUMS_LEN, IcpParams, IcpResult, IcpTarget};
 use crate::normals::{NAN3, NormalParams};
-use crate::types::{self, Circle3, Cloud, DepthImage, EdgeMask, EdgePoint, Intrinsics, Point3, is_finite};
+use crate::types::{self, Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, EdgePoint, Intrinsics, is_finite};
 use crate::voxel;
 
 use context::{Gpu, fold};
@@ -263,7 +263,14 @@ impl GpuBackend {
     /// Inlier counts of `n_hyps` hypotheses (`hyps`, as the kernel reads
     /// them) over `points`, in point chunks that accumulate into one count
     /// buffer.
-    fn score(&self, p: &Pipeline, points: &[Point3], hyps: &[u8], n_hyps: usize, threshold_m: f32) -> Result<Vec<u32>> {
+    fn score(
+        &self,
+        p: &Pipeline,
+        points: &[CloudPoint],
+        hyps: &[u8],
+        n_hyps: usize,
+        threshold_m: f32,
+    ) -> Result<Vec<u32>> {
         if n_hyps == 0 {
             return Ok(Vec::new());
         }
@@ -394,7 +401,7 @@ fn dispatch(enc: &mut wgpu::CommandEncoder, p: &Pipeline, bg: &wgpu::BindGroup, 
     pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
 }
 
-fn to_point(v: &[f32; 4]) -> Point3 {
+fn to_point(v: &[f32; 4]) -> CloudPoint {
     if v[3] != 0.0 { [v[0], v[1], v[2]] } else { NAN3 }
 }
 
@@ -461,7 +468,7 @@ impl Kernels for GpuBackend {
         let rows_per_chunk = by_in.min(by_out).max(1);
         let g = &self.gpu;
         let points = g.scoped(|| {
-            let mut out: Vec<Point3> = Vec::with_capacity(n_out);
+            let mut out: Vec<CloudPoint> = Vec::with_capacity(n_out);
             for r0 in (0..rows).step_by(rows_per_chunk) {
                 let r = rows_per_chunk.min(rows - r0);
                 let first = r0 * row_step;
@@ -482,7 +489,7 @@ impl Kernels for GpuBackend {
                 dispatch(&mut enc, p, &bg, self.groups(count, p.wg));
                 let s = g.stage(&mut enc, &dst);
                 let bytes = g.submit_and_read(enc, &[&s])?;
-                out.extend(bytemuck::pod_collect_to_vec::<u8, Point3>(&bytes[0]));
+                out.extend(bytemuck::pod_collect_to_vec::<u8, CloudPoint>(&bytes[0]));
                 g.pool.recycle_all([u, src, dst, s]);
             }
             Ok(out)
@@ -490,7 +497,7 @@ impl Kernels for GpuBackend {
         Ok(Cloud { width: ow, height: oh, points })
     }
 
-    fn voxel_downsample(&self, points: &[Point3], leaf_m: f32) -> Result<Vec<Point3>> {
+    fn voxel_downsample(&self, points: &[CloudPoint], leaf_m: f32) -> Result<Vec<CloudPoint>> {
         voxel::validate_leaf(leaf_m)?;
         types::validate_points(points, "points", true)?;
         if points.is_empty() {
@@ -524,7 +531,7 @@ impl Kernels for GpuBackend {
         voxel::centroids(points, &keys)
     }
 
-    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<Point3>> {
+    fn normals_organized(&self, cloud: &Cloud, params: &NormalParams) -> Result<Vec<CloudPoint>> {
         cpu::validate_normals_input(cloud, params)?;
         if cloud.points.is_empty() {
             return Ok(Vec::new());
@@ -577,17 +584,17 @@ impl Kernels for GpuBackend {
         })
     }
 
-    fn icp(&self, source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
+    fn icp(&self, source: &[CloudPoint], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
         icp::validate(source, target, params)?;
         self.icp_gpu(source, target, params)
     }
 
-    fn score_planes(&self, points: &[Point3], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>> {
+    fn score_planes(&self, points: &[CloudPoint], planes: &[[f32; 4]], threshold_m: f32) -> Result<Vec<u32>> {
         cpu::validate_scoring(points, planes.len(), planes.iter().flatten().all(|v| v.is_finite()), threshold_m)?;
         self.score(&self.pipelines.ransac_planes, points, bytemuck::cast_slice(planes), planes.len(), threshold_m)
     }
 
-    fn score_circles(&self, points: &[Point3], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
+    fn score_circles(&self, points: &[CloudPoint], circles: &[Circle3], threshold_m: f32) -> Result<Vec<u32>> {
         let finite =
             circles.iter().all(|c| c.center.iter().chain(&c.normal).all(|v| v.is_finite()) && c.radius_m.is_finite());
         cpu::validate_scoring(points, circles.len(), finite, threshold_m)?;

@@ -8,7 +8,7 @@ use bytemuck::Zeroable;
 use crate::cpu::KF32;
 use crate::error::{ComputeError, Result};
 use crate::icp::{self, Association, ICP_SUMS_LEN, IcpMethod, IcpParams, IcpResult, IcpSums, IcpTarget};
-use crate::types::{Point3, is_finite};
+use crate::types::{CloudPoint, is_finite};
 
 use super::pool::PooledBuffer;
 use super::{GpuBackend, POINT_BYTES, Pipeline, dispatch, uniforms};
@@ -37,7 +37,7 @@ struct Grid {
 
 /// Sort the finite target points into cells of about radius / 4, coarser
 /// when the extent would need more than `max_cells`.
-fn build_grid(points: &[Point3], radius: f32, max_cells: u64) -> Grid {
+fn build_grid(points: &[CloudPoint], radius: f32, max_cells: u64) -> Grid {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for p in points.iter().filter(|p| is_finite(p)) {
@@ -58,7 +58,7 @@ fn build_grid(points: &[Point3], radius: f32, max_cells: u64) -> Grid {
     // Slack for f32 rounding of cell boxes and of the point's own position.
     let magnitude = (0..3).map(|a| lo[a].abs().max(hi[a].abs())).fold(0f32, f32::max);
     let pad = 8.0 * f32::EPSILON * (magnitude + cell * 4.0) + 1e-7;
-    let cell_of = |p: &Point3| -> usize {
+    let cell_of = |p: &CloudPoint| -> usize {
         let mut id = 0u64;
         for a in (0..3).rev() {
             let i = (((p[a] as f64 - lo[a] as f64) / cell as f64).floor().max(0.0) as u64).min(dims[a] - 1);
@@ -106,7 +106,12 @@ struct Chunk {
 const NO_INTRINSICS: KF32 = KF32 { width: 0, height: 0, fx: 0.0, fy: 0.0, cx: 0.0, cy: 0.0 };
 
 impl GpuBackend {
-    pub(super) fn icp_gpu(&self, source: &[Point3], target: &IcpTarget<'_>, params: &IcpParams) -> Result<IcpResult> {
+    pub(super) fn icp_gpu(
+        &self,
+        source: &[CloudPoint],
+        target: &IcpTarget<'_>,
+        params: &IcpParams,
+    ) -> Result<IcpResult> {
         let tpts = &target.cloud.points;
         if tpts.len() as u64 * 32 > self.max_binding {
             return Err(ComputeError::Gpu(format!(
@@ -287,7 +292,7 @@ mod tests {
 
     #[test]
     fn grid_lists_every_finite_point_once_in_its_cell() {
-        let mut pts: Vec<Point3> = (0..500)
+        let mut pts: Vec<CloudPoint> = (0..500)
             .map(|i| {
                 let t = i as f32 * 0.37;
                 [t.sin() * 0.5, (t * 1.3).cos() * 0.2, 1.0 + (t * 0.7).sin() * 0.3]

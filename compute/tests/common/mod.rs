@@ -5,13 +5,13 @@
 
 use std::sync::OnceLock;
 
-use surrogate_compute::{BackendChoice, Engine, Kernels, Point3};
+use surrogate_compute::{BackendChoice, CloudPoint, Engine, Kernels};
 
 pub fn data(name: &str) -> String {
     format!("{}/../tests/data/clouds/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
-pub fn xyz(name: &str) -> Vec<Point3> {
+pub fn xyz(name: &str) -> Vec<CloudPoint> {
     surrogate_formats::read_pcd(data(name)).and_then(|c| c.xyz()).unwrap_or_else(|e| panic!("reading {name}: {e}"))
 }
 

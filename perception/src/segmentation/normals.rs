@@ -2,7 +2,7 @@
 //! 640x480 frame's full normals cost several times the suggestions themselves.
 
 use surrogate_compute::normals::{NAN3, NormalParams};
-use surrogate_compute::{Cloud, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, Kernels};
 
 use crate::window_normals::{PixelBox, normals_in_box};
 
@@ -17,7 +17,7 @@ pub fn normals_for_selection(
     cloud: &Cloud,
     selection: &Selection,
     params: &NormalParams,
-) -> Result<Vec<Point3>, SegmentationError> {
+) -> Result<Vec<CloudPoint>, SegmentationError> {
     selection.check_cloud(cloud)?;
     let w = cloud.width;
     let mut out = vec![NAN3; cloud.len()];

@@ -23,7 +23,8 @@ impl ViewCamera {
     pub fn validate(&self) -> Result<(), SegmentationError> {
         // The compute crate names its fields after ROS CameraInfo; keep its reason but say
         // that the view's intrinsics are at fault.
-        self.intrinsics.validate().map_err(|e| SegmentationError::invalid("view.intrinsics", e.to_string()))?;
+        surrogate_compute::check_intrinsics(&self.intrinsics)
+            .map_err(|e| SegmentationError::invalid("view.intrinsics", e.to_string()))?;
         let t = self.view_from_cloud.translation.vector;
         let q = self.view_from_cloud.rotation.coords;
         if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
@@ -33,62 +34,39 @@ impl ViewCamera {
     }
 }
 
-/// A rectangle in the view's image, in pixels, pixel centres at integer coordinates (ROS
-/// convention, so pixel (u, v) spans [u - 0.5, u + 0.5]). Bounds are inclusive.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PixelRect {
-    pub u_min: f64,
-    pub v_min: f64,
-    pub u_max: f64,
-    pub v_max: f64,
-}
+pub use surrogate_types::PixelRect;
 
-impl PixelRect {
-    pub fn validate(&self) -> Result<(), SegmentationError> {
-        for (field, v) in [
-            ("rect.u_min", self.u_min),
-            ("rect.v_min", self.v_min),
-            ("rect.u_max", self.u_max),
-            ("rect.v_max", self.v_max),
-        ] {
-            if !v.is_finite() {
-                return Err(SegmentationError::invalid(field, format!("{v} is not finite")));
-            }
+/// Rejects a rectangle that is not finite or has no area, naming the bound at fault.
+pub fn check_rect(rect: &PixelRect) -> Result<(), SegmentationError> {
+    for (field, v) in
+        [("rect.u_min", rect.u_min), ("rect.v_min", rect.v_min), ("rect.u_max", rect.u_max), ("rect.v_max", rect.v_max)]
+    {
+        if !v.is_finite() {
+            return Err(SegmentationError::invalid(field, format!("{v} is not finite")));
         }
-        if !(self.u_min < self.u_max) {
-            return Err(SegmentationError::invalid(
-                "rect.u_max",
-                format!("u_max {} must exceed u_min {}", self.u_max, self.u_min),
-            ));
-        }
-        if !(self.v_min < self.v_max) {
-            return Err(SegmentationError::invalid(
-                "rect.v_max",
-                format!("v_max {} must exceed v_min {}", self.v_max, self.v_min),
-            ));
-        }
-        Ok(())
     }
-
-    fn contains(&self, u: f64, v: f64) -> bool {
-        u >= self.u_min && u <= self.u_max && v >= self.v_min && v <= self.v_max
+    if !(rect.u_min < rect.u_max) {
+        return Err(SegmentationError::invalid(
+            "rect.u_max",
+            format!("u_max {} must exceed u_min {}", rect.u_max, rect.u_min),
+        ));
     }
+    if !(rect.v_min < rect.v_max) {
+        return Err(SegmentationError::invalid(
+            "rect.v_max",
+            format!("v_max {} must exceed v_min {}", rect.v_max, rect.v_min),
+        ));
+    }
+    Ok(())
 }
 
-/// How a rectangle changes the selection (thesis 3.2: a drag selects, shift adds, further
-/// rectangles intersect or remove).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum SelectOp {
-    /// Selected or inside the rectangle.
-    Add,
-    /// Selected and inside the rectangle.
-    Intersect,
-    /// Selected and not inside the rectangle.
-    Remove,
-    /// Nothing selected (the rectangle and view are still validated, so a malformed request
-    /// fails the same way whatever the operation).
-    Clear,
+/// Whether `(u, v)` is inside `rect` (bounds inclusive).
+fn contains(rect: &PixelRect, u: f64, v: f64) -> bool {
+    u >= rect.u_min && u <= rect.u_max && v >= rect.v_min && v <= rect.v_max
 }
+
+/// How a rectangle changes the selection (thesis 3.2).
+pub use surrogate_types::SelectOp;
 
 /// A set of points of one organised cloud: a bitmask over its grid. The points are the
 /// frame frozen for the selection; the selection checks every cloud it is given against
@@ -148,7 +126,7 @@ impl Selection {
         view: &ViewCamera,
         cloud: &Cloud,
     ) -> Result<(), SegmentationError> {
-        rect.validate()?;
+        check_rect(rect)?;
         view.validate()?;
         self.check_cloud(cloud)?;
         if op == SelectOp::Clear {
@@ -166,7 +144,7 @@ impl Selection {
         // A matrix rotates a point in a third of a quaternion's operations.
         let rotation = view.view_from_cloud.rotation.to_rotation_matrix().into_inner();
         let translation = view.view_from_cloud.translation.vector;
-        let inside = |p: &surrogate_compute::Point3| -> bool {
+        let inside = |p: &surrogate_compute::CloudPoint| -> bool {
             if !surrogate_compute::types::is_finite(p) {
                 return false;
             }
@@ -178,7 +156,7 @@ impl Selection {
             }
             let u = k.fx * q.x / q.z + k.cx;
             let v = k.fy * q.y / q.z + k.cy;
-            clipped.contains(u, v)
+            contains(&clipped, u, v)
         };
         // Every point is projected into the view: in parallel, it is most of a rectangle's cost.
         use rayon::prelude::*;

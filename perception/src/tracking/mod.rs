@@ -44,7 +44,7 @@ use surrogate_compute::icp::{IcpMethod, IcpParams, pose_rows_f32};
 use surrogate_compute::normals::NAN3;
 use surrogate_compute::types::{is_finite, validate_points};
 use surrogate_compute::voxel::{centroids_by, voxel_of};
-use surrogate_compute::{Cloud, ComputeError, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, ComputeError, Intrinsics, Kernels};
 
 use crate::surface_smoothing::project_onto_local_planes;
 use crate::window_normals::{PixelBox, normals_in_box};
@@ -148,10 +148,10 @@ enum Reference {
 pub struct Tracker {
     params: TrackerParams,
     /// Downsampled model, finite points, in the model frame (first camera frame).
-    model: Vec<Point3>,
+    model: Vec<CloudPoint>,
     model_centroid: Vector3<f64>,
     /// Unit normal of each model point (k-nearest-neighbour PCA, facing the first camera).
-    model_normals: Vec<Point3>,
+    model_normals: Vec<CloudPoint>,
     state: TrackState,
     sequence: u64,
     /// Last accepted pose and the `base_from_camera` it came with.
@@ -164,7 +164,7 @@ pub struct Tracker {
     failed_in_a_row: u32,
     lost_reason: Option<String>,
     /// Full-frame normals buffer of `update_with_roi_normals`, NaN outside `roi_written`.
-    roi_normals: Vec<Point3>,
+    roi_normals: Vec<CloudPoint>,
     roi_written: Option<PixelRect>,
     /// The live frame with its flat surfaces projected around the footprint
     /// (`update_with_roi_normals` with surface smoothing); reused from frame to frame.
@@ -177,13 +177,13 @@ impl Tracker {
     /// The points are registered as given: pair this with [`Tracker::update`] and frames
     /// prepared alike; [`Tracker::from_organized`] smooths the model as
     /// [`Tracker::update_with_roi_normals`] smooths the live frames.
-    pub fn new(model_points: &[Point3], params: TrackerParams) -> Result<Self, TrackingError> {
+    pub fn new(model_points: &[CloudPoint], params: TrackerParams) -> Result<Self, TrackingError> {
         params.validate()?;
         if model_points.is_empty() {
             return Err(TrackingError::invalid("model_points", "the segment has no points"));
         }
         validate_points(model_points, "model_points", true)?;
-        let finite: Vec<Point3> = model_points.iter().copied().filter(is_finite).collect();
+        let finite: Vec<CloudPoint> = model_points.iter().copied().filter(is_finite).collect();
         if finite.is_empty() {
             return Err(TrackingError::invalid("model_points", "the segment has no finite points"));
         }
@@ -260,7 +260,7 @@ impl Tracker {
         let s = &params.surface_smoothing;
         let segment = PixelBox::around(indices.iter().copied(), cloud.width);
         let Some(segment) = segment.filter(|_| s.radius_px > 0) else {
-            let points: Vec<Point3> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
+            let points: Vec<CloudPoint> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
             return Self::new(&points, params);
         };
         // Normals a neighbourhood beyond the segment, so that its border pixels are judged
@@ -270,7 +270,7 @@ impl Tracker {
         normals_in_box(k, cloud, grown, &params.normals, &mut normals)?;
         let mut projected = vec![NAN3; cloud.points.len()];
         project_onto_local_planes(cloud, &normals, segment, s, &mut projected);
-        let points: Vec<Point3> = indices.iter().map(|&i| projected[i as usize]).collect();
+        let points: Vec<CloudPoint> = indices.iter().map(|&i| projected[i as usize]).collect();
         Self::new(&points, params)
     }
 
@@ -283,7 +283,7 @@ impl Tracker {
     }
 
     /// The downsampled model actually registered, in the model frame.
-    pub fn model_points(&self) -> &[Point3] {
+    pub fn model_points(&self) -> &[CloudPoint] {
         &self.model
     }
 
@@ -436,7 +436,7 @@ impl Tracker {
         &mut self,
         k: &dyn Kernels,
         target: &Cloud,
-        target_normals: &[Point3],
+        target_normals: &[CloudPoint],
         intrinsics: &Intrinsics,
         base_from_camera: Option<&Isometry3<f64>>,
     ) -> Result<TrackUpdate, TrackingError> {
@@ -630,7 +630,7 @@ impl Tracker {
 }
 
 fn validate_target(target: &Cloud, intrinsics: &Intrinsics) -> Result<(), TrackingError> {
-    intrinsics.validate()?;
+    surrogate_compute::check_intrinsics(intrinsics)?;
     target.validate("target")?;
     if !target.is_organized() || target.width != intrinsics.width || target.height != intrinsics.height {
         return Err(TrackingError::invalid(

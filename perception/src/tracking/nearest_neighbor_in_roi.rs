@@ -5,7 +5,7 @@
 use nalgebra::Isometry3;
 use surrogate_compute::icp::{Association, IcpMethod, IcpParams, IcpResult, IcpTarget, StopReason};
 use surrogate_compute::types::is_finite;
-use surrogate_compute::{Cloud, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, Intrinsics, Kernels};
 
 use super::{PixelRect, Tracker, TrackingError};
 
@@ -16,7 +16,7 @@ impl Tracker {
         &self,
         k: &dyn Kernels,
         target: &Cloud,
-        target_normals: &[Point3],
+        target_normals: &[CloudPoint],
         intrinsics: &Intrinsics,
         base_from_camera: Option<&Isometry3<f64>>,
         icp_params: IcpParams,
@@ -52,7 +52,7 @@ impl Tracker {
 }
 
 /// The points of `roi` that have a position and a normal, with their normals.
-fn crop_finite(target: &Cloud, normals: &[Point3], roi: &PixelRect) -> (Vec<Point3>, Vec<Point3>) {
+fn crop_finite(target: &Cloud, normals: &[CloudPoint], roi: &PixelRect) -> (Vec<CloudPoint>, Vec<CloudPoint>) {
     let w = target.width as usize;
     let mut points = Vec::with_capacity(roi.width as usize * roi.height as usize);
     let mut out_normals = Vec::with_capacity(points.capacity());

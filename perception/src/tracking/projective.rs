@@ -2,7 +2,7 @@
 //! by the compute kernels' own projective ICP.
 
 use surrogate_compute::icp::{Association, IcpParams, IcpResult, IcpTarget};
-use surrogate_compute::{Cloud, Intrinsics, Kernels, Point3};
+use surrogate_compute::{Cloud, CloudPoint, Intrinsics, Kernels};
 
 use super::{Tracker, TrackingError};
 
@@ -12,7 +12,7 @@ impl Tracker {
         &self,
         k: &dyn Kernels,
         target: &Cloud,
-        target_normals: &[Point3],
+        target_normals: &[CloudPoint],
         intrinsics: &Intrinsics,
         icp_params: IcpParams,
     ) -> Result<IcpResult, TrackingError> {

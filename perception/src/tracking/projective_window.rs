@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use surrogate_compute::cpu::{KF32, transform};
 use surrogate_compute::icp::{self, IcpParams, IcpResult, IcpSums, StopReason, pose_rows_f32};
 use surrogate_compute::types::is_finite;
-use surrogate_compute::{Cloud, Intrinsics, Point3};
+use surrogate_compute::{Cloud, CloudPoint, Intrinsics};
 
 use super::quality::Quality;
 use super::{PixelRect, Tracker, TrackingError};
@@ -23,7 +23,7 @@ impl Tracker {
     pub(super) fn register_window<'a>(
         &self,
         target: &'a Cloud,
-        target_normals: &'a [Point3],
+        target_normals: &'a [CloudPoint],
         intrinsics: &Intrinsics,
         base_from_camera: Option<&Isometry3<f64>>,
         icp_params: IcpParams,
@@ -47,8 +47,8 @@ impl Tracker {
         let mut start = icp_params;
         let mut coarse_iterations = 0;
         if stride > 1 {
-            let coarse: Vec<Point3> = self.model.iter().step_by(stride).copied().collect();
-            let coarse_normals: Vec<Point3> = self.model_normals.iter().step_by(stride).copied().collect();
+            let coarse: Vec<CloudPoint> = self.model.iter().step_by(stride).copied().collect();
+            let coarse_normals: Vec<CloudPoint> = self.model_normals.iter().step_by(stride).copied().collect();
             let coarse_params = IcpParams {
                 min_correspondences: (icp_params.min_correspondences as usize / stride).max(6) as u32,
                 ..icp_params
@@ -123,7 +123,7 @@ impl Tracker {
 /// pixel grid and the region where partners may be taken.
 pub(super) struct WindowTarget<'a> {
     cloud: &'a Cloud,
-    normals: &'a [Point3],
+    normals: &'a [CloudPoint],
     k: KF32,
     roi: PixelRect,
     radius_px: i64,
@@ -132,8 +132,8 @@ pub(super) struct WindowTarget<'a> {
 
 /// The partner of one model point: the target point and its normal, in the camera frame.
 struct Partner {
-    q: Point3,
-    n: Point3,
+    q: CloudPoint,
+    n: CloudPoint,
 }
 
 /// Why a model point has no partner.
@@ -153,7 +153,7 @@ impl WindowTarget<'_> {
     /// The partner of the model point `m` with normal `nm` (both in the camera frame), or why
     /// it has none.
     #[inline]
-    fn pair(&self, m: Point3, nm: Point3, objective: &Objective) -> Result<Partner, NoPartner> {
+    fn pair(&self, m: CloudPoint, nm: CloudPoint, objective: &Objective) -> Result<Partner, NoPartner> {
         let facing = if is_finite(&nm) {
             let l = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
             (nm[0] * m[0] + nm[1] * m[1] + nm[2] * m[2]) / l
@@ -177,7 +177,7 @@ impl WindowTarget<'_> {
     /// projects: the pixel grid is the spatial index, and near convergence the true nearest
     /// neighbour lies within a few pixels of the projection.
     #[inline]
-    fn partner(&self, m: Point3) -> Result<Partner, NoPartner> {
+    fn partner(&self, m: CloudPoint) -> Result<Partner, NoPartner> {
         if !(m[2] > 0.0) {
             return Err(NoPartner::Outside);
         }
@@ -234,7 +234,7 @@ struct Objective {
 
 /// Rotate a normal by the rotation part of a row-major 3x4 pose.
 #[inline]
-fn rotate(r: &[[f32; 4]; 3], n: &Point3) -> Point3 {
+fn rotate(r: &[[f32; 4]; 3], n: &CloudPoint) -> CloudPoint {
     [
         r[0][0] * n[0] + r[0][1] * n[1] + r[0][2] * n[2],
         r[1][0] * n[0] + r[1][1] * n[1] + r[1][2] * n[2],
@@ -279,8 +279,8 @@ fn tangent_basis(n: [f64; 3]) -> ([f64; 3], [f64; 3]) {
 /// Normal-equation sums of the objective over the model at `target_from_model`, coordinates
 /// relative to `centre` (what `surrogate_compute::icp::run` asks of a reduction).
 fn window_sums(
-    model: &[Point3],
-    model_normals: &[Point3],
+    model: &[CloudPoint],
+    model_normals: &[CloudPoint],
     target: &WindowTarget<'_>,
     target_from_model: &Isometry3<f64>,
     centre: &Vector3<f64>,

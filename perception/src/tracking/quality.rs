@@ -5,7 +5,7 @@ use nalgebra::Isometry3;
 use surrogate_compute::cpu::{KF32, project_to_index, transform};
 use surrogate_compute::icp::{IcpResult, StopReason, pose_rows_f32};
 use surrogate_compute::types::is_finite;
-use surrogate_compute::{Cloud, Intrinsics, Point3};
+use surrogate_compute::{Cloud, CloudPoint, Intrinsics};
 
 use super::Tracker;
 
@@ -61,7 +61,7 @@ impl Tracker {
         &self,
         camera_from_segment: &Isometry3<f64>,
         target: &Cloud,
-        target_normals: &[Point3],
+        target_normals: &[CloudPoint],
         intrinsics: &Intrinsics,
     ) -> Quality {
         let rows = pose_rows_f32(camera_from_segment);

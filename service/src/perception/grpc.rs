@@ -10,7 +10,7 @@ use nalgebra::Isometry3;
 use surrogate_compute::icp::{Association, IcpMethod as CIcpMethod, IcpParams, IcpTarget, StopReason};
 use surrogate_compute::normals::{NormalParams, normals_knn};
 use surrogate_compute::ransac::{self, RansacParams};
-use surrogate_compute::{BackendChoice as CChoice, BackendKind as CKind, Engine, Kernels, Point3};
+use surrogate_compute::{BackendChoice as CChoice, BackendKind as CKind, CloudPoint, Engine, Kernels};
 use surrogate_proto::convert::{self, MAX_POINTS};
 use surrogate_proto::v1::downsample_request::Method;
 use surrogate_proto::v1::perception_service_server::PerceptionService;
@@ -170,7 +170,7 @@ impl PerceptionService for PerceptionApi {
     async fn select(&self, req: Request<SelectRequest>) -> Result<Response<SelectResponse>, Status> {
         let req = req.into_inner();
         let op = pw::decode_select_op(req.op)?;
-        let rect = pw::decode_rect(req.rect.as_ref(), op)?;
+        let rect = pw::decode_rect(req.rect.as_ref(), op, "rect")?;
         let view = req.view.as_ref().map(pw::decode_select_view).transpose()?;
         let outcome = PerceptionApi::select(self, req.selection_id, req.frame_id, op, rect, view).await?;
         Ok(Response::new(pw::encode_select(&outcome)))
@@ -276,7 +276,7 @@ fn register(engine: &Engine, req: &RegisterCloudsRequest) -> Result<RegisterClou
     // here (window normals on the pixel grid, or k-NN for unorganised clouds),
     // both oriented towards the sensor at the origin.
     let mut estimated = false;
-    let normals: Option<Vec<Point3>> = match (method, target.normals) {
+    let normals: Option<Vec<CloudPoint>> = match (method, target.normals) {
         (CIcpMethod::PointToPlane, None) => {
             estimated = true;
             let n = if target.cloud.is_organized() {

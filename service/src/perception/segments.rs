@@ -65,7 +65,7 @@ impl PerceptionApi {
         rect: PixelRect,
         view: Option<SelectView>,
     ) -> Result<SelectOutcome, ServiceError> {
-        rect.validate()?;
+        seg::check_rect(&rect)?;
         let (id, session) = if selection_id == 0 {
             let store = self.frames()?;
             let frame = store.frame_for_request(frame_id)?;

@@ -5,8 +5,8 @@ use std::pin::Pin;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3 as NPoint3, Unit, Vector3 as NVector3};
+use surrogate_compute::CloudPoint;
 use surrogate_compute::Kernels as _;
-use surrogate_compute::Point3;
 use surrogate_perception::articulation::{self, ArticulationParams, JointClass, PoseSample};
 use surrogate_perception::tracking::{TrackState, Tracker, TrackerParams};
 use tokio::sync::{broadcast, mpsc};
@@ -121,7 +121,7 @@ impl PerceptionApi {
         let (tracker, model) = self
             .blocking(move |engine| {
                 let tracker = Tracker::from_organized(&engine, &cloud, &indices, TrackerParams::default())?;
-                let model: Vec<Point3> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
+                let model: Vec<CloudPoint> = indices.iter().map(|&i| cloud.points[i as usize]).collect();
                 Ok((tracker, model))
             })
             .await?;

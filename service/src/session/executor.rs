@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use nalgebra::Vector3 as NVector3;
 use surrogate_perception::articulation::JointClass;
-use surrogate_session::{EstimateSummary, JointType, Progress, Update};
+use surrogate_session::{EstimateSummary, JointKind, Progress, Update};
 use tokio_stream::StreamExt as _;
 
 use super::planner::{ExecutionState, Planned};
@@ -149,7 +149,7 @@ impl Robot {
         let api = self.perception.clone();
         let stop_rx = Arc::clone(&stop);
         let handle = tokio::spawn(async move {
-            let axis_point = (a.joint == JointType::Revolute).then(|| a.axis_point_m.into());
+            let axis_point = (a.joint == JointKind::Revolute).then(|| a.axis_point_m.into());
             let supervisor_axis = SupervisorAxis::new(NVector3::from(a.axis_direction), axis_point).ok()?;
             let req =
                 TrackRequest { selection_id, use_selection, supervisor_axis: Some(supervisor_axis), max_frames: 0 };

@@ -4,12 +4,11 @@
 //! [`PerceptionApi`]; the world model hears of each result as an [`Update`].
 
 use nalgebra::{Isometry3, Point3 as NPoint3, UnitQuaternion, Vector3 as NVector3};
-use surrogate_compute::Intrinsics;
 use surrogate_perception::fitting::CircleMethod;
-use surrogate_perception::segmentation::{self as seg, SuggestParams};
+use surrogate_perception::segmentation::SuggestParams;
 use surrogate_proto::v1 as pb;
 use surrogate_session::{
-    Affordance, AutonomyLevel, HypothesisSummary, JointType, PixelRect, RectOp, Session, SuggestionSummary, Update,
+    Affordance, AutonomyLevel, HypothesisSummary, JointKind, PixelRect, SelectOp, Session, SuggestionSummary, Update,
     ViewCamera,
 };
 
@@ -25,24 +24,11 @@ use crate::wire::frames::wire_point;
 const DEFAULT_REVOLUTE_GOAL_RAD: f64 = std::f64::consts::FRAC_PI_4;
 const DEFAULT_PRISMATIC_GOAL_M: f64 = 0.10;
 
-fn select_op(op: RectOp) -> seg::SelectOp {
-    match op {
-        RectOp::Add => seg::SelectOp::Add,
-        RectOp::Intersect => seg::SelectOp::Intersect,
-        RectOp::Remove => seg::SelectOp::Remove,
-        RectOp::Clear => seg::SelectOp::Clear,
-    }
-}
-
-fn pixel_rect(r: &PixelRect) -> seg::PixelRect {
-    seg::PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max }
-}
-
 /// The view a GUI drew its rectangle in, as perception takes it.
 fn select_view(v: &ViewCamera) -> SelectView {
     let [x, y, z, w] = v.view_from_camera_rotation_xyzw;
     SelectView {
-        intrinsics: Some(Intrinsics { width: v.width, height: v.height, fx: v.fx, fy: v.fy, cx: v.cx, cy: v.cy }),
+        intrinsics: Some(v.intrinsics),
         view_from_camera: Isometry3::from_parts(
             NVector3::from(v.view_from_camera_translation_m).into(),
             UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
@@ -66,8 +52,8 @@ fn direction_in_base(base: &Option<Isometry3<f64>>, d: [f64; 3]) -> [f64; 3] {
 fn hypothesis_in_base(h: &FittedHypothesis) -> Option<HypothesisSummary> {
     let b = h.in_base?;
     let (joint, goal) = match h.in_camera.kind {
-        surrogate_perception::fitting::JointKind::Revolute { .. } => (JointType::Revolute, DEFAULT_REVOLUTE_GOAL_RAD),
-        surrogate_perception::fitting::JointKind::Prismatic { .. } => (JointType::Prismatic, DEFAULT_PRISMATIC_GOAL_M),
+        surrogate_perception::fitting::JointKind::Revolute { .. } => (JointKind::Revolute, DEFAULT_REVOLUTE_GOAL_RAD),
+        surrogate_perception::fitting::JointKind::Prismatic { .. } => (JointKind::Prismatic, DEFAULT_PRISMATIC_GOAL_M),
     };
     let grasp: [f64; 3] = b.grasp_point.into();
     let affordance = Affordance {
@@ -99,19 +85,16 @@ pub(crate) struct Perceive {
 impl Perceive {
     pub(crate) async fn select(
         &self,
-        op: RectOp,
+        op: SelectOp,
         rect: PixelRect,
         view: Option<&ViewCamera>,
     ) -> Result<(), ServiceError> {
         let state = self.session.snapshot();
         let (selection_id, frame_id) = (state.selection_id.unwrap_or(0), state.frame_id.unwrap_or(0));
-        if op == RectOp::Clear && selection_id == 0 {
+        if op == SelectOp::Clear && selection_id == 0 {
             return Ok(());
         }
-        let selected = self
-            .perception
-            .select(selection_id, frame_id, select_op(op), pixel_rect(&rect), view.map(select_view))
-            .await?;
+        let selected = self.perception.select(selection_id, frame_id, op, rect, view.map(select_view)).await?;
         self.session.update(&Update::Selection {
             frame_id: selected.frame_id,
             selection_id: selected.selection_id,
@@ -157,13 +140,7 @@ impl Perceive {
         for step in &state.selection_ops {
             let selected = self
                 .perception
-                .select(
-                    selection_id,
-                    frame_id,
-                    select_op(step.op),
-                    pixel_rect(&step.rect),
-                    step.view.as_ref().map(select_view),
-                )
+                .select(selection_id, frame_id, step.op, step.rect, step.view.as_ref().map(select_view))
                 .await?;
             (selection_id, frame_id) = (selected.selection_id, selected.frame_id);
         }

@@ -5,7 +5,7 @@
 
 use nalgebra::{Point3 as NPoint3, Vector3 as NVector3};
 use surrogate_compute::Kernels as _;
-use surrogate_session::{Affordance, GraspSummary, JointType, PlanSummary, Session, Update, WorldState};
+use surrogate_session::{Affordance, GraspSummary, JointKind, PlanSummary, Session, Update, WorldState};
 use tokio_stream::StreamExt as _;
 
 use super::contact::SimContact;
@@ -75,7 +75,7 @@ impl Robot {
         let indices = segment_indices(&s, state.suggestions.is_empty(), id)?;
         let target = state.affordance.map(|a| GraspTarget {
             grasp_point: NPoint3::from(a.grasp_point_m),
-            revolute_axis: (a.joint == JointType::Revolute)
+            revolute_axis: (a.joint == JointKind::Revolute)
                 .then(|| (NPoint3::from(a.axis_point_m), NVector3::from(a.axis_direction))),
         });
         grasp_region(&s.cloud.points, &indices, &base_from_camera, target.as_ref())
@@ -449,7 +449,7 @@ fn motion_of(a: &Affordance) -> AffordanceMotion {
     let axis = NVector3::from(a.axis_direction);
     let force = NVector3::from(a.force_direction);
     match a.joint {
-        JointType::Revolute => {
+        JointKind::Revolute => {
             let lever = NVector3::from(a.grasp_point_m) - NVector3::from(a.axis_point_m);
             // A positive angle about the axis, turned so the grasp point starts along the force.
             let axis = if axis.cross(&lever).dot(&force) < 0.0 { -axis } else { axis };
@@ -459,7 +459,7 @@ fn motion_of(a: &Affordance) -> AffordanceMotion {
                 angle_rad: a.goal.abs(),
             }
         }
-        JointType::Prismatic => {
+        JointKind::Prismatic => {
             let dir = if axis.dot(&force) < 0.0 { -axis } else { axis };
             AffordanceMotion::Prismatic { axis_direction: dir, distance_m: a.goal.abs() }
         }

@@ -7,7 +7,7 @@ use std::time::Duration;
 use nalgebra::Isometry3;
 use surrogate_compute::{BackendChoice, DepthImage, Engine, Intrinsics};
 use surrogate_session::{
-    Affordance, AutonomyLevel, Command, GraspSummary, JointType, Phase, PixelRect, RectOp, Session, Update,
+    Affordance, AutonomyLevel, Command, GraspSummary, JointKind, Phase, PixelRect, SelectOp, Session, Update,
 };
 use tonic::{Code, Status};
 
@@ -176,11 +176,11 @@ fn grasps_ready(session: &Session, grasps: &[GraspCandidate]) {
     command("1", Command::TakeControl);
     command("2", Command::SetAutonomy(AutonomyLevel::Manual));
     let rect = PixelRect { u_min: 2.0, v_min: 2.0, u_max: 10.0, v_max: 8.0 };
-    command("3", Command::Select { op: RectOp::Add, rect, view: None });
+    command("3", Command::Select { op: SelectOp::Add, rect, view: None });
     session.update(&Update::Selection { frame_id: 1, selection_id: 1, points: 48 }).expect("a selection");
     command("4", Command::AcceptSegment);
     let drawer = Affordance {
-        joint: JointType::Prismatic,
+        joint: JointKind::Prismatic,
         axis_point_m: [0.5, 0.0, 0.5],
         axis_direction: [-1.0, 0.0, 0.0],
         grasp_point_m: [0.5, 0.0, 0.5],

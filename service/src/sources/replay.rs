@@ -115,9 +115,9 @@ fn open_sequence(dir: &Path, config: &ReplayConfig) -> anyhow::Result<SequenceRe
     }
     // TUM's own folders carry no intrinsics; the Kinect default is what TUM
     // documents for its raw depth ("ROS default").
-    let intrinsics =
-        meta.as_ref().map_or(Intrinsics::KINECT_640X480, |m| crate::wire::frames::intrinsics_of(&m.camera));
-    intrinsics.validate().with_context(|| format!("{}: camera intrinsics", dir.display()))?;
+    let intrinsics = meta.as_ref().map_or(Intrinsics::KINECT_640X480, |m| m.camera);
+    surrogate_compute::check_intrinsics(&intrinsics)
+        .with_context(|| format!("{}: camera intrinsics", dir.display()))?;
     Ok(SequenceReplay { dir: dir.to_path_buf(), sequence, meta, truth, intrinsics })
 }
 

@@ -223,7 +223,7 @@ fn unique_name<T>(entries: &[(String, T)], index: usize) -> Result<(), IndexedSi
 
 /// A rendered frame as a store frame.
 pub fn frame_from_render(r: RenderedFrame, camera: &VirtualKinect, source: Arc<str>) -> Frame {
-    let intrinsics = crate::wire::frames::intrinsics_of(&camera.intrinsics);
+    let intrinsics = camera.intrinsics;
     let depth_is_mm = super::depth_is_whole_mm(&r.depth_m);
     Frame {
         id: 0,

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use bytes::Bytes;
 use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternion, Vector3 as NVector3};
-use surrogate_compute::Point3;
+use surrogate_compute::CloudPoint;
 use surrogate_proto::convert::{self, ConversionError};
 use surrogate_proto::v1::{
     self as pb, Image, JointKind as PbJointKind, MechanismKind as PbMechanismKind, PointCloud2, PointField,
@@ -19,11 +19,6 @@ type Result<T> = std::result::Result<T, ConversionError>;
 
 /// The optical frame name put on images and clouds the service sends.
 pub const CAMERA_FRAME_ID: &str = "camera_optical";
-
-/// The simulator's intrinsics as the compute engine's.
-pub fn intrinsics_of(k: &surrogate_sim::CameraIntrinsics) -> surrogate_compute::Intrinsics {
-    surrogate_compute::Intrinsics { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy }
-}
 
 /// Now as a protobuf timestamp.
 pub fn now_timestamp() -> prost_types::Timestamp {
@@ -241,7 +236,7 @@ pub fn encode_images(frame: &Frame, view: &pb::FrameView) -> RgbdFrame {
 pub fn encode_cloud_rgb(
     width: u32,
     height: u32,
-    points: &[Point3],
+    points: &[CloudPoint],
     rgb: Option<&[[u8; 3]]>,
     frame: &Frame,
 ) -> PointCloud2 {
@@ -290,7 +285,7 @@ pub fn rgb_pixels(rgb: &[u8]) -> Vec<[u8; 3]> {
 
 /// Mean colour of the points that fell into each voxel centroid's voxel
 /// (PCL's voxel semantics, so the centroid lies in the voxel it averages).
-pub fn rgb_per_voxel(points: &[Point3], rgb: &[[u8; 3]], centroids: &[Point3], leaf_m: f32) -> Vec<[u8; 3]> {
+pub fn rgb_per_voxel(points: &[CloudPoint], rgb: &[[u8; 3]], centroids: &[CloudPoint], leaf_m: f32) -> Vec<[u8; 3]> {
     use std::collections::HashMap;
     let inv = 1.0 / leaf_m;
     let mut sums: HashMap<[i32; 3], [u32; 4]> = HashMap::with_capacity(centroids.len());

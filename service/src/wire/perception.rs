@@ -24,24 +24,27 @@ pub fn vector(v: &NVector3<f64>) -> pb::Vector3 {
     vector3([v.x, v.y, v.z])
 }
 
-pub fn decode_select_op(op: i32) -> Result<SegOp, ServiceError> {
+/// A selection operation from the wire; None for UNSPECIFIED and unknown values.
+pub fn select_op(op: i32) -> Option<SegOp> {
     match SelectOp::try_from(op) {
-        Ok(SelectOp::Add) => Ok(SegOp::Add),
-        Ok(SelectOp::Intersect) => Ok(SegOp::Intersect),
-        Ok(SelectOp::Remove) => Ok(SegOp::Remove),
-        Ok(SelectOp::Clear) => Ok(SegOp::Clear),
-        Ok(SelectOp::Unspecified) | Err(_) => {
-            Err(ServiceError::invalid("op", "must be ADD, INTERSECT, REMOVE or CLEAR"))
-        }
+        Ok(SelectOp::Add) => Some(SegOp::Add),
+        Ok(SelectOp::Intersect) => Some(SegOp::Intersect),
+        Ok(SelectOp::Remove) => Some(SegOp::Remove),
+        Ok(SelectOp::Clear) => Some(SegOp::Clear),
+        Ok(SelectOp::Unspecified) | Err(_) => None,
     }
 }
 
-/// The rectangle; CLEAR needs none (it stands for the whole image).
-pub fn decode_rect(rect: Option<&pb::PixelRect>, op: SegOp) -> Result<PixelRect, ServiceError> {
+pub fn decode_select_op(op: i32) -> Result<SegOp, ServiceError> {
+    select_op(op).ok_or_else(|| ServiceError::invalid("op", "must be ADD, INTERSECT, REMOVE or CLEAR"))
+}
+
+/// The rectangle at `field`; CLEAR needs none (it stands for the whole image).
+pub fn decode_rect(rect: Option<&pb::PixelRect>, op: SegOp, field: &str) -> Result<PixelRect, ServiceError> {
     match (rect, op) {
         (Some(r), _) => Ok(PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max }),
         (None, SegOp::Clear) => Ok(PixelRect { u_min: 0.0, v_min: 0.0, u_max: 1.0, v_max: 1.0 }),
-        (None, _) => Err(ServiceError::missing("rect")),
+        (None, _) => Err(ServiceError::missing(field)),
     }
 }
 

@@ -2,20 +2,20 @@
 //! fields named), the world state encoded for every watcher.
 
 use nalgebra::{Isometry3, Vector3 as NVector3};
-use surrogate_proto::v1::{self as pb, JointKind, command_request::Action};
+use surrogate_proto::v1::{self as pb, command_request::Action};
 use surrogate_session::{
-    Affordance, AutonomyLevel, Command, CommandKind, JointType, Phase, PixelRect, RectOp, ViewCamera, WorldState,
+    Affordance, AutonomyLevel, Command, CommandKind, JointKind, Phase, PixelRect, SelectOp, ViewCamera, WorldState,
 };
 
 use super::frames::vector3;
 use crate::error::ServiceError;
 
-fn select_op(op: RectOp) -> pb::SelectOp {
+fn select_op(op: SelectOp) -> pb::SelectOp {
     match op {
-        RectOp::Add => pb::SelectOp::Add,
-        RectOp::Intersect => pb::SelectOp::Intersect,
-        RectOp::Remove => pb::SelectOp::Remove,
-        RectOp::Clear => pb::SelectOp::Clear,
+        SelectOp::Add => pb::SelectOp::Add,
+        SelectOp::Intersect => pb::SelectOp::Intersect,
+        SelectOp::Remove => pb::SelectOp::Remove,
+        SelectOp::Clear => pb::SelectOp::Clear,
     }
 }
 
@@ -32,12 +32,7 @@ pub fn decode_view(v: &pb::ViewCamera) -> Result<ViewCamera, ServiceError> {
     let iso = surrogate_proto::convert::decode_transform(t, "select.view.view_from_camera")?;
     let q = iso.rotation.coords;
     Ok(ViewCamera {
-        width: k.width,
-        height: k.height,
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx,
-        cy: k.cy,
+        intrinsics: k,
         view_from_camera_translation_m: iso.translation.vector.into(),
         view_from_camera_rotation_xyzw: [q.x, q.y, q.z, q.w],
     })
@@ -51,9 +46,9 @@ pub fn encode_view(v: &ViewCamera) -> pb::ViewCamera {
     );
     pb::ViewCamera {
         camera_info: Some(pb::CameraInfo {
-            width: v.width,
-            height: v.height,
-            k: vec![v.fx, 0.0, v.cx, 0.0, v.fy, v.cy, 0.0, 0.0, 1.0],
+            width: v.intrinsics.width,
+            height: v.intrinsics.height,
+            k: vec![v.intrinsics.fx, 0.0, v.intrinsics.cx, 0.0, v.intrinsics.fy, v.intrinsics.cy, 0.0, 0.0, 1.0],
             ..Default::default()
         }),
         view_from_camera: Some(surrogate_proto::convert::encode_transform(&iso)),
@@ -76,23 +71,10 @@ pub fn decode_action(action: Option<Action>) -> Result<Command, ServiceError> {
             _ => return Err(ServiceError::invalid("set_autonomy", format!("{level} is not an autonomy level"))),
         }),
         Action::Select(step) => {
-            let op = match pb::SelectOp::try_from(step.op) {
-                Ok(pb::SelectOp::Add) => RectOp::Add,
-                Ok(pb::SelectOp::Intersect) => RectOp::Intersect,
-                Ok(pb::SelectOp::Remove) => RectOp::Remove,
-                Ok(pb::SelectOp::Clear) => RectOp::Clear,
-                _ => {
-                    return Err(ServiceError::invalid(
-                        "select.op",
-                        format!("{} is not a selection operation", step.op),
-                    ));
-                }
-            };
-            let r = match (op, step.rect) {
-                (_, Some(r)) => PixelRect { u_min: r.u_min, v_min: r.v_min, u_max: r.u_max, v_max: r.v_max },
-                (RectOp::Clear, None) => PixelRect { u_min: 0.0, v_min: 0.0, u_max: 1.0, v_max: 1.0 },
-                (_, None) => return Err(ServiceError::missing("select.rect")),
-            };
+            let op = super::perception::select_op(step.op).ok_or_else(|| {
+                ServiceError::invalid("select.op", format!("{} is not a selection operation", step.op))
+            })?;
+            let r = super::perception::decode_rect(step.rect.as_ref(), op, "select.rect")?;
             let view = step.view.as_ref().map(decode_view).transpose()?;
             Command::Select { op, rect: r, view }
         }
@@ -103,9 +85,9 @@ pub fn decode_action(action: Option<Action>) -> Result<Command, ServiceError> {
         Action::ChooseHypothesis(i) => Command::ChooseHypothesis(i as usize),
         Action::SetAffordance(a) => {
             let joint = match a.joint() {
-                JointKind::Revolute => JointType::Revolute,
-                JointKind::Prismatic => JointType::Prismatic,
-                JointKind::Unspecified => return Err(ServiceError::invalid("set_affordance.joint", "not set")),
+                pb::JointKind::Revolute => JointKind::Revolute,
+                pb::JointKind::Prismatic => JointKind::Prismatic,
+                pb::JointKind::Unspecified => return Err(ServiceError::invalid("set_affordance.joint", "not set")),
             };
             Command::SetAffordance(Affordance {
                 joint,
@@ -174,8 +156,8 @@ fn autonomy(a: AutonomyLevel) -> pb::AutonomyLevel {
 fn encode_affordance(a: &Affordance) -> pb::Affordance {
     pb::Affordance {
         joint: match a.joint {
-            JointType::Revolute => JointKind::Revolute,
-            JointType::Prismatic => JointKind::Prismatic,
+            JointKind::Revolute => pb::JointKind::Revolute,
+            JointKind::Prismatic => pb::JointKind::Prismatic,
         } as i32,
         axis_point_in_base: Some(vector3(a.axis_point_m)),
         axis_direction_in_base: Some(vector3(a.axis_direction)),

@@ -132,7 +132,7 @@ fn step_inputs(state: &WorldState) -> WorldState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{Affordance, EventRecord, JointType};
+    use crate::model::{Affordance, EventRecord, JointKind};
 
     /// A task waiting for its grasps, as the robot's step last saw it.
     fn waiting_for_grasps() -> WorldState {
@@ -142,7 +142,7 @@ mod tests {
             autonomy: AutonomyLevel::Approve,
             controller: Some("alice".into()),
             affordance: Some(Affordance {
-                joint: JointType::Revolute,
+                joint: JointKind::Revolute,
                 axis_point_m: [0.8, 0.1, 0.9],
                 axis_direction: [0.0, 0.0, 1.0],
                 grasp_point_m: [0.75, 0.05, 0.95],

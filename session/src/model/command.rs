@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::autonomy::AutonomyLevel;
-use super::state::{Affordance, PixelRect, RectOp, ViewCamera};
+use super::state::{Affordance, PixelRect, SelectOp, ViewCamera};
 
 /// A supervisor action.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -14,7 +14,7 @@ pub enum Command {
     SetAutonomy(AutonomyLevel),
     /// A rectangle on the frame in use (the service freezes the newest frame on the first).
     Select {
-        op: RectOp,
+        op: SelectOp,
         rect: PixelRect,
         /// The view it was drawn in; None: the sensor's image.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -213,12 +213,12 @@ impl CommandKind {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::JointType;
+    use crate::model::JointKind;
 
     /// One command of each kind, in [`CommandKind::ALL`]'s order.
     fn one_of_each() -> Vec<Command> {
         let affordance = Affordance {
-            joint: JointType::Prismatic,
+            joint: JointKind::Prismatic,
             axis_point_m: [0.5, 0.0, 0.8],
             axis_direction: [1.0, 0.0, 0.0],
             grasp_point_m: [0.5, 0.0, 0.8],
@@ -230,7 +230,7 @@ mod tests {
             Command::TakeControl,
             Command::ReleaseControl,
             Command::SetAutonomy(AutonomyLevel::Suggest),
-            Command::Select { op: RectOp::Add, rect, view: None },
+            Command::Select { op: SelectOp::Add, rect, view: None },
             Command::NextSuggestion,
             Command::PreviousSuggestion,
             Command::AcceptSegment,

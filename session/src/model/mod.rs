@@ -23,8 +23,8 @@ use crate::SessionError;
 pub use autonomy::{AutoStep, AutonomyLevel, MAX_AUTO_STEPS_PER_COMMAND, StallMemory};
 pub use command::{Command, CommandKind};
 pub use state::{
-    Affordance, EstimateSummary, EventRecord, GraspSummary, HypothesisSummary, JointType, MAX_EVENTS, Phase, PixelRect,
-    PlanSummary, Progress, RectOp, SelectionStep, SuggestionSummary, ViewCamera, WorldState,
+    Affordance, EstimateSummary, EventRecord, GraspSummary, HypothesisSummary, Intrinsics, JointKind, MAX_EVENTS,
+    Phase, PixelRect, PlanSummary, Progress, SelectOp, SelectionStep, SuggestionSummary, ViewCamera, WorldState,
 };
 pub use update::Update;
 

@@ -4,6 +4,8 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+pub use surrogate_types::{Intrinsics, JointKind, PixelRect, SelectOp};
+
 use super::autonomy::AutonomyLevel;
 use super::command::CommandKind;
 use crate::SessionError;
@@ -66,34 +68,12 @@ impl Phase {
     }
 }
 
-/// A rectangle operation of the selection, in the named view's pixels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RectOp {
-    Add,
-    Intersect,
-    Remove,
-    Clear,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PixelRect {
-    pub u_min: f64,
-    pub v_min: f64,
-    pub u_max: f64,
-    pub v_max: f64,
-}
-
 /// The camera a GUI drew a rectangle in: its own image and where it looks from.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ViewCamera {
-    pub width: u32,
-    pub height: u32,
-    /// Pinhole intrinsics, pixels.
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
+    /// Its image, pixels (flattened: the journal keeps `width`, `fx`, ... beside the pose).
+    #[serde(flatten)]
+    pub intrinsics: Intrinsics,
     /// `view_from_camera` (the frame's camera in the view's optical frame): translation, metres.
     pub view_from_camera_translation_m: [f64; 3],
     /// Its rotation, unit quaternion x, y, z, w.
@@ -103,23 +83,16 @@ pub struct ViewCamera {
 /// One rectangle of the selection as the supervisor drew it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SelectionStep {
-    pub op: RectOp,
+    pub op: SelectOp,
     pub rect: PixelRect,
     /// None: drawn in the sensor's own image.
     pub view: Option<ViewCamera>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum JointType {
-    Revolute,
-    Prismatic,
-}
-
 /// The affordance the supervisor approves: joint, axis, grasp point, initial force, goal.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Affordance {
-    pub joint: JointType,
+    pub joint: JointKind,
     /// A point on the axis (revolute) or any point along the motion (prismatic).
     pub axis_point_m: [f64; 3],
     /// Unit.

@@ -6,7 +6,7 @@ use std::collections::{HashMap, VecDeque};
 use super::WorldModel;
 use super::autonomy::AutonomyLevel;
 use super::command::{Command, CommandKind};
-use super::state::{Affordance, JointType, Phase, PixelRect, Progress, RectOp, SelectionStep, WorldState};
+use super::state::{Affordance, JointKind, Phase, PixelRect, Progress, SelectOp, SelectionStep, WorldState};
 use crate::SessionError;
 
 impl WorldModel {
@@ -73,7 +73,7 @@ impl WorldModel {
                     !phase.has_plan() && phase != Phase::Interrupted,
                     "the task has a plan; cancel it or start a new task",
                 )?;
-                if *op != RectOp::Clear {
+                if *op != SelectOp::Clear {
                     let r = rect;
                     for (name, v) in [
                         ("rect.u_min", r.u_min),
@@ -96,7 +96,7 @@ impl WorldModel {
                     self.reset_task();
                 }
                 self.clear_after_selection();
-                if *op == RectOp::Clear {
+                if *op == SelectOp::Clear {
                     self.state.selection_ops.clear();
                 } else {
                     self.state.selection_ops.push(SelectionStep { op: *op, rect: *rect, view: *view });
@@ -457,7 +457,7 @@ fn accepts(state: &WorldState, command: &Command) -> bool {
 fn probes(kind: CommandKind, s: &WorldState) -> Vec<Command> {
     // Without an affordance in force the checks that need one refuse before its values count.
     let a = s.affordance.unwrap_or(Affordance {
-        joint: JointType::Revolute,
+        joint: JointKind::Revolute,
         axis_point_m: [0.0; 3],
         axis_direction: [0.0, 0.0, 1.0],
         grasp_point_m: [0.0; 3],
@@ -471,7 +471,7 @@ fn probes(kind: CommandKind, s: &WorldState) -> Vec<Command> {
         CommandKind::SetAutonomy => one(Command::SetAutonomy(s.autonomy)),
         // Clearing: the task's checks come before the rectangle's.
         CommandKind::Select => one(Command::Select {
-            op: RectOp::Clear,
+            op: SelectOp::Clear,
             rect: PixelRect { u_min: 0.0, v_min: 0.0, u_max: 1.0, v_max: 1.0 },
             view: None,
         }),

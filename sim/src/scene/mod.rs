@@ -29,12 +29,7 @@ pub enum MechanismKind {
 }
 
 /// How a mechanism's moving part moves.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum JointKind {
-    Revolute,
-    Prismatic,
-}
+pub use surrogate_types::JointKind;
 
 /// A single-DoF joint; axis and origin are in the mechanism frame.
 #[derive(Debug, Clone)]

@@ -1,7 +1,7 @@
 //! A plane's inliers split into connected clusters on the pixel grid, and the flat-face tests
 //! the colour split asks of the frame's geometry.
 
-use surrogate_compute::Point3;
+use surrogate_compute::CloudPoint;
 use surrogate_compute::ransac::refit_plane;
 use surrogate_compute::types::is_finite;
 
@@ -18,8 +18,8 @@ pub const FACE_MIN_TURN_RAD: f64 = 8.0 * std::f64::consts::PI / 180.0;
 
 /// [`FaceTests`](crate::segmentation::regions::FaceTests) on the frame's points and window normals.
 pub(super) struct FaceGeometry<'a> {
-    pub(super) points: &'a [Point3],
-    pub(super) normals: &'a [Point3],
+    pub(super) points: &'a [CloudPoint],
+    pub(super) normals: &'a [CloudPoint],
 }
 
 impl crate::segmentation::regions::FaceTests for FaceGeometry<'_> {
@@ -46,7 +46,7 @@ impl crate::segmentation::regions::FaceTests for FaceGeometry<'_> {
 /// Connected components of the current plane's inliers (`state == 2`) on the pixel grid.
 pub(super) fn connected_clusters(
     grid: &Grid,
-    points: &[Point3],
+    points: &[CloudPoint],
     colour: &Colour,
     inliers: &[u32],
     state: &[u8],

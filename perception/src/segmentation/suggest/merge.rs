@@ -1,7 +1,7 @@
 //! After the planes: neighbouring clusters merged where they meet flat or convex or are of one
 //! material, leftovers absorbed, and enclosed pieces joined to what encloses them.
 
-use surrogate_compute::Point3;
+use surrogate_compute::CloudPoint;
 use surrogate_compute::ransac::refit_plane;
 use surrogate_compute::types::is_finite;
 
@@ -21,7 +21,7 @@ use crate::segmentation::Selection;
 /// from) never merge again.
 pub(super) fn merge_coplanar_neighbours(
     grid: &Grid,
-    points: &[Point3],
+    points: &[CloudPoint],
     colour: &Colour,
     clusters: Vec<Vec<u32>>,
     origin: &[u32],
@@ -95,7 +95,7 @@ pub(super) fn merge_coplanar_neighbours(
 
 /// Whether 95% of `idx` lie within `slab_m` of their least-squares plane (false when they
 /// have none): the test both merges put a union to.
-fn in_one_slab(points: &[Point3], idx: &[u32], slab_m: f64) -> bool {
+fn in_one_slab(points: &[CloudPoint], idx: &[u32], slab_m: f64) -> bool {
     let Some(plane) = refit_plane(points, idx) else { return false };
     let mut dist: Vec<f64> = idx.iter().map(|&i| plane.distance(&points[i as usize]).abs()).collect();
     let k = (dist.len() * 95 / 100).min(dist.len() - 1);
@@ -127,7 +127,7 @@ const ENCLOSED_MIN_FRACTION: f64 = 0.9;
 /// colour split parted them from.
 pub(super) fn merge_enclosed(
     grid: &Grid,
-    points: &[Point3],
+    points: &[CloudPoint],
     mut clusters: Vec<Vec<u32>>,
     params: &SuggestParams,
 ) -> Vec<Vec<u32>> {
@@ -259,7 +259,7 @@ enum Seam {
 }
 
 /// How two clusters meet: flat within 15 degrees, else by [`convex`].
-fn seam(points: &[Point3], a: &[u32], b: &[u32]) -> Seam {
+fn seam(points: &[CloudPoint], a: &[u32], b: &[u32]) -> Seam {
     let (Some(pa), Some(pb)) = (refit_plane(points, a), refit_plane(points, b)) else { return Seam::Concave };
     let (na, nb) = (pa.normal, pb.normal);
     let cos = na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2];
@@ -275,7 +275,7 @@ fn seam(points: &[Point3], a: &[u32], b: &[u32]) -> Seam {
 /// Whether clusters `a` and `b` with plane normals `na`, `nb` (towards the sensor) meet in
 /// a convex edge: `(n_a - n_b) . (c_a - c_b) > 0` for their centroids `c` (the sign is the
 /// same for any points of two half-planes meeting along a line).
-pub(super) fn convex(points: &[Point3], na: &[f64; 3], nb: &[f64; 3], a: &[u32], b: &[u32]) -> bool {
+pub(super) fn convex(points: &[CloudPoint], na: &[f64; 3], nb: &[f64; 3], a: &[u32], b: &[u32]) -> bool {
     let centroid = |c: &[u32]| {
         let mut m = [0.0f64; 3];
         for &i in c {
@@ -296,7 +296,7 @@ pub(super) fn convex(points: &[Point3], na: &[f64; 3], nb: &[f64; 3], a: &[u32],
 /// most one cluster. A box's neighbouring face never joins: its points form their own cluster.
 pub(super) fn absorb_leftovers(
     grid: &Grid,
-    points: &[Point3],
+    points: &[CloudPoint],
     colour: &Colour,
     selection: &Selection,
     clusters: &mut [Vec<u32>],

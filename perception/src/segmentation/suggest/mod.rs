@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use surrogate_compute::ransac::refit_plane;
 use surrogate_compute::types::is_finite;
-use surrogate_compute::{Cloud, Kernels, Plane, Point3};
+use surrogate_compute::{Cloud, CloudPoint, Kernels, Plane};
 
 use super::{SegmentationError, Selection};
 use clusters::{FaceGeometry, connected_clusters};
@@ -54,7 +54,7 @@ use score::{SelectionStats, describe};
 pub fn suggest_segments(
     k: &dyn Kernels,
     cloud: &Cloud,
-    normals: &[Point3],
+    normals: &[CloudPoint],
     rgb: Option<&[u8]>,
     selection: &Selection,
     params: &SuggestParams,
@@ -80,7 +80,7 @@ pub fn suggest_segments(
     let points = &cloud.points;
     let indices = selection.indices();
     // Only selected points are read, so only they are checked (NaN stands for no depth).
-    let selected_points: Vec<Point3> = indices.iter().map(|&i| points[i as usize]).collect();
+    let selected_points: Vec<CloudPoint> = indices.iter().map(|&i| points[i as usize]).collect();
     surrogate_compute::types::validate_points(&selected_points, "cloud", true)?;
     let selected: Vec<u32> = indices.into_iter().filter(|&i| is_finite(&points[i as usize])).collect();
     if selected.is_empty() {
@@ -210,10 +210,10 @@ impl Grid {
     }
 }
 
-fn dist2(a: &Point3, b: &Point3) -> f32 {
+fn dist2(a: &CloudPoint, b: &CloudPoint) -> f32 {
     (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
 }
 
-fn normal_cos(n: &Point3, plane: &Plane) -> f64 {
+fn normal_cos(n: &CloudPoint, plane: &Plane) -> f64 {
     (n[0] as f64 * plane.normal[0] + n[1] as f64 * plane.normal[1] + n[2] as f64 * plane.normal[2]).abs()
 }

@@ -4,7 +4,7 @@
 use rand::Rng;
 use rand_pcg::Pcg64;
 use surrogate_compute::types::is_finite;
-use surrogate_compute::{Kernels, Plane, Point3};
+use surrogate_compute::{CloudPoint, Kernels, Plane};
 
 use super::colour::Colour;
 use super::{Grid, SuggestParams, dist2, normal_cos};
@@ -13,8 +13,8 @@ use crate::segmentation::SegmentationError;
 /// The tangent-plane hypothesis with the most normal-consistent inliers on a subsample.
 pub(super) fn best_plane(
     k: &dyn Kernels,
-    points: &[Point3],
-    normals: &[Point3],
+    points: &[CloudPoint],
+    normals: &[CloudPoint],
     pool: &[u32],
     params: &SuggestParams,
     cos_max: f64,
@@ -35,8 +35,8 @@ pub(super) fn best_plane(
     }
     // Strided in row-major order: spatially uniform and deterministic.
     let m = (params.max_scored_points as usize).min(pool.len());
-    let sample: Vec<Point3> = (0..m).map(|j| points[pool[j * pool.len() / m] as usize]).collect();
-    let sample_normals: Vec<Point3> = (0..m).map(|j| normals[pool[j * pool.len() / m] as usize]).collect();
+    let sample: Vec<CloudPoint> = (0..m).map(|j| points[pool[j * pool.len() / m] as usize]).collect();
+    let sample_normals: Vec<CloudPoint> = (0..m).map(|j| normals[pool[j * pool.len() / m] as usize]).collect();
     let hyps: Vec<[f32; 4]> = (0..params.hypotheses)
         .map(|_| {
             let i = with_normal[rng.random_range(0..with_normal.len())] as usize;
@@ -74,8 +74,8 @@ pub(super) fn best_plane(
 #[expect(clippy::too_many_arguments, reason = "one pass over the grid, the pool and the plane's tests together")]
 pub(super) fn gather_inliers(
     grid: &Grid,
-    points: &[Point3],
-    normals: &[Point3],
+    points: &[CloudPoint],
+    normals: &[CloudPoint],
     colour: &Colour,
     pool: &[u32],
     plane: &Plane,

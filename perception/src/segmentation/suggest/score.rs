@@ -1,7 +1,7 @@
 //! What a cluster is worth as a suggestion: its plane and figures, and the score that ranks it
 //! against the selection.
 
-use surrogate_compute::Point3;
+use surrogate_compute::CloudPoint;
 use surrogate_compute::ransac::refit_plane;
 use surrogate_compute::types::is_finite;
 
@@ -19,7 +19,7 @@ pub(super) struct SelectionStats {
 }
 
 impl SelectionStats {
-    pub(super) fn new(grid: &Grid, points: &[Point3], selection: &Selection, selected: &[u32]) -> Self {
+    pub(super) fn new(grid: &Grid, points: &[CloudPoint], selection: &Selection, selected: &[u32]) -> Self {
         let mask = selection.mask();
         let mut border = vec![false; grid.len()];
         let (mut su, mut sv) = (0.0, 0.0);
@@ -49,8 +49,8 @@ impl SelectionStats {
 
 pub(super) fn describe(
     grid: &Grid,
-    points: &[Point3],
-    normals: &[Point3],
+    points: &[CloudPoint],
+    normals: &[CloudPoint],
     selection: &Selection,
     stats: &SelectionStats,
     indices: Vec<u32>,

@@ -121,36 +121,13 @@ impl MechanismHold {
     }
 }
 
-/// Where an execution stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ExecState {
-    Idle,
-    Executing,
-    /// Decelerating towards a pause.
-    Pausing,
-    Paused,
-    /// Decelerating because the heartbeat went stale; then `StoppedHeartbeat`.
-    StoppingHeartbeat,
-    StoppedHeartbeat,
-    /// Decelerating towards a cancel.
-    Canceling,
-    Succeeded,
-    Canceled,
-    Aborted,
-}
-
-impl ExecState {
-    /// The execution is over (or none ever started).
-    pub fn is_final(self) -> bool {
-        matches!(self, ExecState::Idle | ExecState::Succeeded | ExecState::Canceled | ExecState::Aborted)
-    }
-}
+pub use surrogate_types::ExecutionState;
 
 /// Progress of the current (or last) execution.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExecStatus {
     pub execution_id: u64,
-    pub state: ExecState,
+    pub state: ExecutionState,
     /// Trajectory time reached and total, seconds.
     pub trajectory_time_s: f64,
     pub duration_s: f64,
@@ -200,7 +177,7 @@ struct Loop<D: RobotDriver> {
     chain: Chain,
     accelerations: Vec<f64>,
     active: Option<Active>,
-    state: ExecState,
+    state: ExecutionState,
     next_id: u64,
     status: watch::Sender<ExecStatus>,
     joints: broadcast::Sender<JointState>,
@@ -226,7 +203,7 @@ impl Executor {
         let (positions, _) = driver.read();
         let (status_tx, status_rx) = watch::channel(ExecStatus {
             execution_id: 0,
-            state: ExecState::Idle,
+            state: ExecutionState::Idle,
             trajectory_time_s: 0.0,
             duration_s: 0.0,
             rate: 0.0,
@@ -263,7 +240,7 @@ impl Executor {
             chain,
             accelerations,
             active: None,
-            state: ExecState::Idle,
+            state: ExecutionState::Idle,
             next_id: 1,
             status: status_tx,
             joints: joints_tx.clone(),
@@ -364,7 +341,7 @@ impl<D: RobotDriver> Loop<D> {
         t
     }
 
-    fn begin_stop(&mut self, state: ExecState) {
+    fn begin_stop(&mut self, state: ExecutionState) {
         if let Some(mut a) = self.active.take() {
             let ramp = self.stop_ramp(&a);
             a.target_rate = 0.0;
@@ -381,22 +358,22 @@ impl<D: RobotDriver> Loop<D> {
             }
             Command::Pause(reply) => {
                 let r = match self.state {
-                    ExecState::Executing => {
+                    ExecutionState::Executing => {
                         self.message = "paused by the supervisor".into();
-                        self.begin_stop(ExecState::Pausing);
+                        self.begin_stop(ExecutionState::Pausing);
                         Ok(())
                     }
-                    ExecState::Pausing | ExecState::Paused => Ok(()),
+                    ExecutionState::Pausing | ExecutionState::Paused => Ok(()),
                     s => Err(PlannerError::FailedPrecondition(format!("nothing to pause (state {s:?})"))),
                 };
                 let _ = reply.send(r);
             }
             Command::Resume(reply) => {
                 let r = match self.state {
-                    ExecState::Paused
-                    | ExecState::Pausing
-                    | ExecState::StoppedHeartbeat
-                    | ExecState::StoppingHeartbeat => {
+                    ExecutionState::Paused
+                    | ExecutionState::Pausing
+                    | ExecutionState::StoppedHeartbeat
+                    | ExecutionState::StoppingHeartbeat => {
                         if !self.heartbeat_fresh() {
                             Err(PlannerError::FailedPrecondition(
                                 "no fresh heartbeat: send Heartbeat before Resume".into(),
@@ -410,32 +387,32 @@ impl<D: RobotDriver> Loop<D> {
                             a.target_rate = 1.0;
                             a.ramp_per_s = 1.0 / ramp;
                             self.active = Some(a);
-                            self.state = ExecState::Executing;
+                            self.state = ExecutionState::Executing;
                             self.message = "resumed".into();
                             Ok(())
                         } else {
                             Err(PlannerError::FailedPrecondition("no execution to resume".into()))
                         }
                     }
-                    ExecState::Executing => Ok(()),
+                    ExecutionState::Executing => Ok(()),
                     s => Err(PlannerError::FailedPrecondition(format!("nothing to resume (state {s:?})"))),
                 };
                 let _ = reply.send(r);
             }
             Command::Cancel(reply) => {
                 let r = match self.state {
-                    ExecState::Executing | ExecState::Pausing | ExecState::StoppingHeartbeat => {
+                    ExecutionState::Executing | ExecutionState::Pausing | ExecutionState::StoppingHeartbeat => {
                         self.message = "canceled by the supervisor".into();
-                        self.begin_stop(ExecState::Canceling);
+                        self.begin_stop(ExecutionState::Canceling);
                         Ok(())
                     }
-                    ExecState::Paused | ExecState::StoppedHeartbeat => {
+                    ExecutionState::Paused | ExecutionState::StoppedHeartbeat => {
                         self.active = None;
-                        self.state = ExecState::Canceled;
+                        self.state = ExecutionState::Canceled;
                         self.message = "canceled by the supervisor".into();
                         Ok(())
                     }
-                    ExecState::Canceling => Ok(()),
+                    ExecutionState::Canceling => Ok(()),
                     s => Err(PlannerError::FailedPrecondition(format!("nothing to cancel (state {s:?})"))),
                 };
                 let _ = reply.send(r);
@@ -475,7 +452,7 @@ impl<D: RobotDriver> Loop<D> {
         self.mechanism_value = hold.as_ref().map(|h| h.initial_value);
         self.active =
             Some(Active { id, trajectory, hold, tool_start, t: 0.0, rate: 1.0, ramp_per_s: 0.0, target_rate: 1.0 });
-        self.state = ExecState::Executing;
+        self.state = ExecutionState::Executing;
         self.message = "executing".into();
         Ok(id)
     }
@@ -488,9 +465,9 @@ impl<D: RobotDriver> Loop<D> {
         {
             let _ = a.id;
             self.message = format!("heartbeat older than {} ms: stopping", HEARTBEAT_TIMEOUT.as_millis());
-            self.begin_stop(ExecState::StoppingHeartbeat);
+            self.begin_stop(ExecutionState::StoppingHeartbeat);
         }
-        let mut finished: Option<ExecState> = None;
+        let mut finished: Option<ExecutionState> = None;
         if let Some(a) = self.active.as_mut() {
             if a.ramp_per_s != 0.0 {
                 a.rate = (a.rate + a.ramp_per_s * dt).clamp(0.0, 1.0);
@@ -513,12 +490,12 @@ impl<D: RobotDriver> Loop<D> {
             }
             let at_rest = a.rate == 0.0 && a.ramp_per_s == 0.0;
             if a.t >= a.trajectory.duration_s() {
-                finished = Some(ExecState::Succeeded);
+                finished = Some(ExecutionState::Succeeded);
             } else if at_rest {
                 finished = Some(match self.state {
-                    ExecState::Pausing => ExecState::Paused,
-                    ExecState::StoppingHeartbeat => ExecState::StoppedHeartbeat,
-                    ExecState::Canceling => ExecState::Canceled,
+                    ExecutionState::Pausing => ExecutionState::Paused,
+                    ExecutionState::StoppingHeartbeat => ExecutionState::StoppedHeartbeat,
+                    ExecutionState::Canceling => ExecutionState::Canceled,
                     s => s,
                 });
             }
@@ -528,11 +505,11 @@ impl<D: RobotDriver> Loop<D> {
                 self.last = (a.id, a.t, a.trajectory.duration_s());
             }
             match s {
-                ExecState::Succeeded => {
+                ExecutionState::Succeeded => {
                     self.active = None;
                     self.message = "trajectory complete".into();
                 }
-                ExecState::Canceled => self.active = None,
+                ExecutionState::Canceled => self.active = None,
                 _ => {}
             }
             self.state = s;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use surrogate_planner::Planner;
 use surrogate_planner::execution::{
-    ExecState, ExecStatus, Executor, HeldJoint, MechanismHold, MechanismSink, SimulatedRobot, SinkFuture,
+    ExecStatus, ExecutionState, Executor, HeldJoint, MechanismHold, MechanismSink, SimulatedRobot, SinkFuture,
 };
 use surrogate_planner::trajectory::{Limits, Trajectory};
 use tokio::time::sleep;
@@ -56,7 +56,7 @@ async fn follows_the_trajectory_and_streams_100_hz() {
     exec.execute(traj.clone(), None).await.unwrap();
     let dur = Duration::from_secs_f64(traj.duration_s());
     heartbeat_for(&exec, dur + Duration::from_millis(100)).await;
-    assert_eq!(status(&exec).state, ExecState::Succeeded);
+    assert_eq!(status(&exec).state, ExecutionState::Succeeded);
     let end = status(&exec).positions;
     for (a, b) in end.iter().zip(traj.end_positions()) {
         assert!((a - b).abs() < 1e-9);
@@ -91,16 +91,16 @@ async fn heartbeat_watchdog_stops_and_needs_a_fresh_resume() {
     exec.heartbeat();
     sleep(Duration::from_millis(240)).await;
     let s = status(&exec);
-    assert_eq!((s.state, s.rate), (ExecState::Executing, 1.0), "no stop before 250 ms");
+    assert_eq!((s.state, s.rate), (ExecutionState::Executing, 1.0), "no stop before 250 ms");
     // The stop starts at the first tick at or after 250 ms.
     sleep(Duration::from_millis(20)).await;
     let s = status(&exec);
-    assert_eq!(s.state, ExecState::StoppingHeartbeat, "{s:?}");
+    assert_eq!(s.state, ExecutionState::StoppingHeartbeat, "{s:?}");
     assert!(s.rate < 1.0);
     // Controlled deceleration: commanded velocities fall smoothly to zero.
     let acc = Limits::for_chain(&planner.chain, 1.0).acceleration;
     let mut states = exec.joint_states();
-    let waited = wait_until(&exec, Duration::from_secs(2), |s| s.state == ExecState::StoppedHeartbeat).await;
+    let waited = wait_until(&exec, Duration::from_secs(2), |s| s.state == ExecutionState::StoppedHeartbeat).await;
     assert!(waited < Duration::from_secs(1), "stop took {waited:?}");
     let mut prev: Option<Vec<f64>> = None;
     let mut last_v = Vec::new();
@@ -117,16 +117,16 @@ async fn heartbeat_watchdog_stops_and_needs_a_fresh_resume() {
     let held = status(&exec).positions;
     // The heartbeat coming back does not restart motion.
     heartbeat_for(&exec, Duration::from_millis(500)).await;
-    assert_eq!(status(&exec).state, ExecState::StoppedHeartbeat);
+    assert_eq!(status(&exec).state, ExecutionState::StoppedHeartbeat);
     assert_eq!(status(&exec).positions, held);
     // A resume without a fresh heartbeat is refused; with one it continues to the end.
     sleep(Duration::from_millis(300)).await;
     assert!(exec.resume().await.is_err());
     exec.heartbeat();
     exec.resume().await.unwrap();
-    assert_eq!(status(&exec).state, ExecState::Executing);
+    assert_eq!(status(&exec).state, ExecutionState::Executing);
     heartbeat_for(&exec, Duration::from_secs_f64(traj.duration_s() + 1.0)).await;
-    assert_eq!(status(&exec).state, ExecState::Succeeded);
+    assert_eq!(status(&exec).state, ExecutionState::Succeeded);
 }
 
 #[tokio::test(start_paused = true)]
@@ -137,11 +137,11 @@ async fn pause_resume_cancel_at_any_time() {
     exec.execute(traj.clone(), None).await.unwrap();
     heartbeat_for(&exec, Duration::from_millis(400)).await;
     exec.pause().await.unwrap();
-    assert_eq!(status(&exec).state, ExecState::Pausing);
+    assert_eq!(status(&exec).state, ExecutionState::Pausing);
     let stop_started = status(&exec).trajectory_time_s;
     heartbeat_for(&exec, Duration::from_millis(600)).await;
     let s = status(&exec);
-    assert_eq!(s.state, ExecState::Paused);
+    assert_eq!(s.state, ExecutionState::Paused);
     assert!(s.trajectory_time_s > stop_started, "decelerates along the path, not a jump stop");
     let held = s.positions.clone();
     heartbeat_for(&exec, Duration::from_millis(500)).await;
@@ -155,7 +155,7 @@ async fn pause_resume_cancel_at_any_time() {
     assert!(exec.execute(traj.clone(), None).await.is_err());
     exec.cancel().await.unwrap();
     heartbeat_for(&exec, Duration::from_millis(800)).await;
-    assert_eq!(status(&exec).state, ExecState::Canceled);
+    assert_eq!(status(&exec).state, ExecutionState::Canceled);
     // Now the robot is mid-path: the same trajectory no longer starts where the robot is.
     let err = exec.execute(traj, None).await.unwrap_err();
     assert!(err.to_string().contains("starts"), "{err}");
@@ -206,7 +206,7 @@ async fn held_mechanism_follows_the_tool() {
     exec.heartbeat();
     exec.execute(traj.clone(), Some(hold)).await.unwrap();
     heartbeat_for(&exec, Duration::from_secs_f64(traj.duration_s() + 0.3)).await;
-    assert_eq!(status(&exec).state, ExecState::Succeeded);
+    assert_eq!(status(&exec).state, ExecutionState::Succeeded);
     let expected = 0.05 + (p1 - p0).dot(&axis);
     let sent = sink.0.lock().unwrap().clone();
     assert!(sent.len() > 5, "{} updates", sent.len());

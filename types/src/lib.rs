@@ -53,6 +53,33 @@ pub enum SelectOp {
     Clear,
 }
 
+/// Where an execution of a planned trajectory (or a joint step) stands on the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExecutionState {
+    /// Nothing runs.
+    Idle,
+    Executing,
+    /// Decelerating towards a pause.
+    Pausing,
+    Paused,
+    /// Decelerating because the supervisor's heartbeat went stale; then `StoppedHeartbeat`.
+    StoppingHeartbeat,
+    StoppedHeartbeat,
+    /// Decelerating towards a cancel.
+    Canceling,
+    Succeeded,
+    Canceled,
+    Aborted,
+}
+
+impl ExecutionState {
+    /// The execution is over (or none ever started).
+    pub fn is_final(self) -> bool {
+        matches!(self, Self::Idle | Self::Succeeded | Self::Canceled | Self::Aborted)
+    }
+}
+
 /// How a mechanism's moving part moves: about an axis or along it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -7,7 +7,7 @@ use surrogate_proto::v1 as pb;
 
 use crate::collision::TablePlane;
 use crate::error::{PlannerError, Result};
-use crate::execution::ExecState;
+use crate::execution::ExecutionState;
 use crate::trajectory::Trajectory;
 
 /// The finite points of a cloud, as f64.
@@ -83,18 +83,18 @@ pub fn pose(iso: &Isometry3<f64>) -> pb::Transform {
     encode_transform(iso)
 }
 
-pub fn state(s: ExecState) -> pb::ExecutionState {
+pub fn state(s: ExecutionState) -> pb::ExecutionState {
     use pb::ExecutionState as E;
     match s {
-        ExecState::Idle => E::Idle,
-        ExecState::Executing => E::Executing,
-        ExecState::Pausing => E::Pausing,
-        ExecState::Paused => E::Paused,
-        ExecState::StoppingHeartbeat => E::StoppingHeartbeat,
-        ExecState::StoppedHeartbeat => E::StoppedHeartbeat,
-        ExecState::Canceling => E::Canceling,
-        ExecState::Succeeded => E::Succeeded,
-        ExecState::Canceled => E::Canceled,
-        ExecState::Aborted => E::Aborted,
+        ExecutionState::Idle => E::Idle,
+        ExecutionState::Executing => E::Executing,
+        ExecutionState::Pausing => E::Pausing,
+        ExecutionState::Paused => E::Paused,
+        ExecutionState::StoppingHeartbeat => E::StoppingHeartbeat,
+        ExecutionState::StoppedHeartbeat => E::StoppedHeartbeat,
+        ExecutionState::Canceling => E::Canceling,
+        ExecutionState::Succeeded => E::Succeeded,
+        ExecutionState::Canceled => E::Canceled,
+        ExecutionState::Aborted => E::Aborted,
     }
 }

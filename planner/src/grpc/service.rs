@@ -15,7 +15,7 @@ use tonic::{Request, Response, Status};
 use super::convert;
 use crate::affordance::{AffordanceMotion, AffordanceOptions, AffordancePath, affordance_path};
 use crate::error::{PlannerError, Result};
-use crate::execution::{ExecState, Executor, HEARTBEAT_TIMEOUT, HeldJoint, MechanismHold};
+use crate::execution::{ExecutionState, Executor, HEARTBEAT_TIMEOUT, HeldJoint, MechanismHold};
 use crate::grasp::{Grasp, GraspOptions, Plane, plan_grasps};
 use crate::ik::IkOptions;
 use crate::planner::Planner;
@@ -335,12 +335,12 @@ impl PlannerApi {
         let status = self.shared.executor.status().borrow().clone();
         if matches!(
             status.state,
-            ExecState::Executing
-                | ExecState::Pausing
-                | ExecState::Paused
-                | ExecState::StoppingHeartbeat
-                | ExecState::StoppedHeartbeat
-                | ExecState::Canceling
+            ExecutionState::Executing
+                | ExecutionState::Pausing
+                | ExecutionState::Paused
+                | ExecutionState::StoppingHeartbeat
+                | ExecutionState::StoppedHeartbeat
+                | ExecutionState::Canceling
         ) {
             return Err(PlannerError::FailedPrecondition(format!(
                 "a plan is executing (state {:?}): cancel it first",
@@ -683,7 +683,7 @@ impl PlannerService for PlannerApi {
         let execution_id = executor.execute(plan.trajectory, plan.hold).await?;
         let (tx, rx) = tokio::sync::mpsc::channel(32);
         tokio::spawn(async move {
-            let mut last_sent: Option<(ExecState, tokio::time::Instant)> = None;
+            let mut last_sent: Option<(ExecutionState, tokio::time::Instant)> = None;
             loop {
                 let s = status.borrow_and_update().clone();
                 if s.execution_id == execution_id {

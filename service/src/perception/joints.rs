@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Point3 as NPoint3, Vector3 as NVector3};
+use nalgebra::{Isometry3, Point3 as NPoint3, Vector3 as NVector3};
 use surrogate_imgproc::{CannyParams, canny_rgb8};
 use surrogate_perception::fitting::{
     self, CircleMethod, EdgeLiftParams, FitError, JointHypothesis, JointKind, LinkParams, ModelFitParams, NoModelReason,
@@ -15,31 +15,37 @@ use super::selections::{lock, segment_indices};
 use crate::error::ServiceError;
 use crate::frames::Payload;
 
-/// A hypothesis's axis, grasp point and force in the robot's base frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AxesInBase {
-    /// Revolute joints only.
-    pub axis_point: Option<NVector3<f64>>,
-    pub axis_direction: NVector3<f64>,
-    pub grasp_point: NVector3<f64>,
-    pub force_direction: NVector3<f64>,
-}
-
 /// One fitted hypothesis: as fitted (camera frame) and in the base frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FittedHypothesis {
     pub in_camera: JointHypothesis,
-    /// None when the frame has no `base_from_camera`.
-    pub in_base: Option<AxesInBase>,
+    /// The same hypothesis in the robot's base frame; None when the frame has no
+    /// `base_from_camera`.
+    pub in_base: Option<JointHypothesis>,
 }
 
-impl FittedHypothesis {
-    /// The axis point (revolute) and direction, camera frame.
-    pub fn axis_in_camera(&self) -> (Option<NVector3<f64>>, NVector3<f64>) {
-        match &self.in_camera.kind {
-            JointKind::Revolute { axis_point_m, axis_direction } => (Some(*axis_point_m), *axis_direction),
-            JointKind::Prismatic { direction } => (None, *direction),
+/// The axis point (revolute) and direction of a hypothesis, in its frame.
+pub fn axis_of(h: &JointHypothesis) -> (Option<NVector3<f64>>, NVector3<f64>) {
+    match &h.kind {
+        JointKind::Revolute { axis_point_m, axis_direction } => (Some(*axis_point_m), *axis_direction),
+        JointKind::Prismatic { direction } => (None, *direction),
+    }
+}
+
+/// A hypothesis's points and directions moved by `to_from_from`.
+fn transformed(h: &JointHypothesis, to_from_from: &Isometry3<f64>) -> JointHypothesis {
+    let point = |p: &NVector3<f64>| (to_from_from * NPoint3::from(*p)).coords;
+    let kind = match &h.kind {
+        JointKind::Revolute { axis_point_m, axis_direction } => {
+            JointKind::Revolute { axis_point_m: point(axis_point_m), axis_direction: to_from_from * axis_direction }
         }
+        JointKind::Prismatic { direction } => JointKind::Prismatic { direction: to_from_from * direction },
+    };
+    JointHypothesis {
+        kind,
+        grasp_point_m: point(&h.grasp_point_m),
+        force_direction: to_from_from * h.force_direction,
+        ..h.clone()
     }
 }
 
@@ -115,23 +121,7 @@ impl PerceptionApi {
             let hypotheses = result
                 .hypotheses
                 .iter()
-                .map(|h| {
-                    let in_base = base.map(|b| {
-                        let (point, dir) = match &h.kind {
-                            JointKind::Revolute { axis_point_m, axis_direction } => {
-                                (Some(*axis_point_m), *axis_direction)
-                            }
-                            JointKind::Prismatic { direction } => (None, *direction),
-                        };
-                        AxesInBase {
-                            axis_point: point.map(|p| (b * NPoint3::from(p)).coords),
-                            axis_direction: b * dir,
-                            grasp_point: (b * NPoint3::from(h.grasp_point_m)).coords,
-                            force_direction: b * h.force_direction,
-                        }
-                    });
-                    FittedHypothesis { in_camera: h.clone(), in_base }
-                })
+                .map(|h| FittedHypothesis { in_camera: h.clone(), in_base: base.map(|b| transformed(h, &b)) })
                 .collect();
             let no_model_reason = result.no_model.map(|r| {
                 // The first rejections say why, chain by chain.

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3 as NPoint3, Unit, Vector3 as NVector3};
 use surrogate_compute::CloudPoint;
 use surrogate_compute::Kernels as _;
 use surrogate_perception::articulation::{self, ArticulationParams, JointClass, PoseSample};
-use surrogate_perception::tracking::{TrackState, Tracker, TrackerParams};
+use surrogate_perception::tracking::{TrackState, TrackUpdate, Tracker, TrackerParams};
 use tokio::sync::{broadcast, mpsc};
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
@@ -68,17 +68,11 @@ pub struct TrackedJoint {
     pub supervisor_axis_distance_m: f64,
 }
 
-/// One tracked frame.
+/// One tracked frame: the tracker's update and the joint estimated so far.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackEvent {
     pub frame_id: u64,
-    pub camera_from_segment: Isometry3<f64>,
-    pub base_from_segment: Option<Isometry3<f64>>,
-    pub fitness: f64,
-    pub inlier_ratio: f64,
-    pub inlier_rmse_m: f64,
-    pub state: TrackState,
-    pub reason: String,
+    pub update: TrackUpdate,
     pub joint: TrackedJoint,
     /// Frames that went by unseen since the last event (the tracker was busy).
     pub frames_skipped: u64,
@@ -200,25 +194,14 @@ impl PerceptionApi {
                         supervisor_axis_distance_m: 0.0,
                     },
                 };
-                let event = TrackEvent {
-                    frame_id: frame.id,
-                    camera_from_segment: u.camera_from_segment,
-                    base_from_segment: u.base_from_segment,
-                    fitness: u.fitness,
-                    inlier_ratio: u.inlier_ratio,
-                    inlier_rmse_m: u.inlier_rmse_m,
-                    state: u.state,
-                    reason: u.reason.clone().unwrap_or_default(),
-                    joint,
-                    frames_skipped: skipped,
-                    backend,
-                };
+                let lost = u.state == TrackState::Lost;
+                let event = TrackEvent { frame_id: frame.id, update: u, joint, frames_skipped: skipped, backend };
                 if tx.send(Ok(event)).await.is_err() {
                     return;
                 }
                 skipped = 0;
                 sent += 1;
-                if u.state == TrackState::Lost || (max_frames > 0 && sent >= max_frames) {
+                if lost || (max_frames > 0 && sent >= max_frames) {
                     return;
                 }
             }

@@ -5,7 +5,7 @@ use std::collections::VecDeque;
 use std::sync::{Mutex, MutexGuard};
 
 use super::planner::{
-    ExecutionEvent, ExecutionEvents, ExecutionState, GraspCandidate, GraspRequest, HeldMechanism, MotionPreview,
+    ExecutionEvent, ExecutionEvents, ExecutionState, GraspCandidate, GraspRequest, JogRequest, MotionPreview,
     MotionRequest, PlanRequest, Planned, Planner, RobotWatch,
 };
 use crate::error::ServiceError;
@@ -18,7 +18,7 @@ pub enum Call {
     Plan(PlanRequest),
     Preview(MotionRequest),
     Execute(u64),
-    Jog { joint: u32, delta: f64, mechanism: Option<HeldMechanism> },
+    Jog(JogRequest),
     Pause,
     Resume,
     Cancel,
@@ -140,13 +140,8 @@ impl Planner for FakePlanner {
         Ok(Box::pin(tokio_stream::iter(events.into_iter().map(Ok))))
     }
 
-    async fn jog(
-        &self,
-        joint: u32,
-        delta: f64,
-        mechanism: Option<HeldMechanism>,
-    ) -> Result<ExecutionEvent, ServiceError> {
-        self.record(Call::Jog { joint, delta, mechanism });
+    async fn jog(&self, req: JogRequest) -> Result<ExecutionEvent, ServiceError> {
+        self.record(Call::Jog(req));
         Ok(self.script().jog.clone())
     }
 

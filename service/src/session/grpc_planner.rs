@@ -9,7 +9,7 @@ use tokio_stream::StreamExt as _;
 use tonic::transport::{Channel, Endpoint};
 
 use super::planner::{
-    ExecutionEvent, ExecutionEvents, ExecutionState, GraspCandidate, GraspRequest, HeldMechanism, MotionPreview,
+    ExecutionEvent, ExecutionEvents, ExecutionState, GraspCandidate, GraspRequest, JogRequest, MotionPreview,
     MotionRequest, PlanRequest, Planned, Planner, RobotWatch,
 };
 use crate::error::ServiceError;
@@ -76,17 +76,12 @@ impl Planner for GrpcPlanner {
         Ok(Box::pin(stream.map(|m| m.map(|m| wire::decode_execution(&m)).map_err(ServiceError::from_planner))))
     }
 
-    async fn jog(
-        &self,
-        joint: u32,
-        delta: f64,
-        mechanism: Option<HeldMechanism>,
-    ) -> Result<ExecutionEvent, ServiceError> {
+    async fn jog(&self, req: JogRequest) -> Result<ExecutionEvent, ServiceError> {
         let req = pb::JogRequest {
-            joint_index: joint,
-            delta,
+            joint_index: req.joint,
+            delta: req.delta,
             velocity_scale: 0.0,
-            mechanism: mechanism.as_ref().map(wire::encode_held),
+            mechanism: req.mechanism.as_ref().map(wire::encode_held),
         };
         let r = self.client().jog(req).await.map_err(ServiceError::from_planner)?;
         Ok(wire::decode_jog(r.get_ref()))

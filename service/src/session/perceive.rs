@@ -15,7 +15,7 @@ use surrogate_session::{
 use crate::error::ServiceError;
 use crate::perception::PerceptionApi;
 use crate::perception::grasp_region::points_in_base;
-use crate::perception::joints::FittedHypothesis;
+use crate::perception::joints::{FittedHypothesis, axis_of};
 use crate::perception::segments::SelectView;
 use crate::perception::selections::{lock, segment_indices};
 use crate::wire::frames::wire_point;
@@ -50,16 +50,17 @@ fn direction_in_base(base: &Option<Isometry3<f64>>, d: [f64; 3]) -> [f64; 3] {
 
 /// A fitted hypothesis as an affordance in the base frame (without a base frame: skipped).
 fn hypothesis_in_base(h: &FittedHypothesis) -> Option<HypothesisSummary> {
-    let b = h.in_base?;
-    let (joint, goal) = match h.in_camera.kind {
+    let b = h.in_base.as_ref()?;
+    let (joint, goal) = match b.kind {
         surrogate_perception::fitting::JointKind::Revolute { .. } => (JointKind::Revolute, DEFAULT_REVOLUTE_GOAL_RAD),
         surrogate_perception::fitting::JointKind::Prismatic { .. } => (JointKind::Prismatic, DEFAULT_PRISMATIC_GOAL_M),
     };
-    let grasp: [f64; 3] = b.grasp_point.into();
+    let (axis_point, axis_direction) = axis_of(b);
+    let grasp: [f64; 3] = b.grasp_point_m.into();
     let affordance = Affordance {
         joint,
-        axis_point_m: b.axis_point.map_or(grasp, Into::into),
-        axis_direction: b.axis_direction.into(),
+        axis_point_m: axis_point.map_or(grasp, Into::into),
+        axis_direction: axis_direction.into(),
         grasp_point_m: grasp,
         force_direction: b.force_direction.into(),
         goal,

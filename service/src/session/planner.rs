@@ -127,6 +127,15 @@ pub struct MotionRequest {
     pub mechanism: Option<HeldMechanism>,
 }
 
+/// One teleoperated joint step: joint `joint` of the arm's chain by `delta` (radians or metres
+/// by the joint's kind), carrying the held mechanism along.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JogRequest {
+    pub joint: u32,
+    pub delta: f64,
+    pub mechanism: Option<HeldMechanism>,
+}
+
 /// A previewed motion, stored on the planner for Execute.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MotionPreview {
@@ -147,22 +156,7 @@ impl MotionPreview {
     }
 }
 
-/// Where an execution (or a jog, or a cancel) stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ExecutionState {
-    Unspecified,
-    Idle,
-    Executing,
-    Pausing,
-    Paused,
-    /// The supervisor's heartbeat went stale: the arm is stopping, then stopped.
-    StoppingHeartbeat,
-    StoppedHeartbeat,
-    Canceling,
-    Succeeded,
-    Canceled,
-    Aborted,
-}
+pub use surrogate_types::ExecutionState;
 
 /// One report of an execution.
 #[derive(Debug, Clone, PartialEq)]
@@ -198,12 +192,7 @@ pub trait Planner: std::fmt::Debug + Send + Sync + 'static {
     /// Runs a stored plan; its reports until it ends.
     async fn execute(&self, plan_id: u64) -> Result<ExecutionEvents, ServiceError>;
     /// One teleoperated joint step, answered when it has ended.
-    async fn jog(
-        &self,
-        joint: u32,
-        delta: f64,
-        mechanism: Option<HeldMechanism>,
-    ) -> Result<ExecutionEvent, ServiceError>;
+    async fn jog(&self, req: JogRequest) -> Result<ExecutionEvent, ServiceError>;
     async fn pause(&self) -> Result<(), ServiceError>;
     async fn resume(&self) -> Result<(), ServiceError>;
     /// Cancels what runs; None when nothing did.

@@ -10,7 +10,7 @@ use tokio_stream::StreamExt as _;
 
 use super::contact::SimContact;
 use super::planner::{
-    AffordanceMotion, CollisionScene, ExecutionState, GraspRequest, MotionPreview, MotionRequest, PlanGoal,
+    AffordanceMotion, CollisionScene, ExecutionState, GraspRequest, JogRequest, MotionPreview, MotionRequest, PlanGoal,
     PlanRequest, Planned,
 };
 use super::robot_link::RobotLink;
@@ -397,7 +397,7 @@ impl Robot {
     pub(crate) async fn jog(&self, joint: u32, delta: f64, holding_at: Option<[f64; 3]>) -> Result<(), ServiceError> {
         let robot = self.link.clone();
         let held = self.contact.as_ref().and_then(|c| c.teleop(holding_at));
-        let r = robot.jog(joint, delta, held).await?;
+        let r = robot.jog(JogRequest { joint, delta, mechanism: held }).await?;
         let state = r.state;
         if state != ExecutionState::Succeeded {
             return Err(ServiceError::Robot(format!("jog ended {state:?}: {}", r.message)));

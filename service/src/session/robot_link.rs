@@ -9,7 +9,7 @@ use std::time::Duration;
 use nalgebra::Point3 as NPoint3;
 
 use super::grpc_planner::GrpcPlanner;
-use super::planner::{ExecutionState, GraspCandidate, HeldMechanism, Planned, Planner, RobotWatch};
+use super::planner::{ExecutionEvent, ExecutionState, GraspCandidate, JogRequest, Planned, Planner, RobotWatch};
 use crate::error::ServiceError;
 
 #[derive(Debug, Default)]
@@ -86,13 +86,8 @@ impl RobotLink {
     }
 
     /// One joint step (teleoperation); answers how it ended.
-    pub async fn jog(
-        &self,
-        joint: u32,
-        delta: f64,
-        mechanism: Option<HeldMechanism>,
-    ) -> Result<super::planner::ExecutionEvent, ServiceError> {
-        self.planner.jog(joint, delta, mechanism).await
+    pub async fn jog(&self, req: JogRequest) -> Result<ExecutionEvent, ServiceError> {
+        self.planner.jog(req).await
     }
 
     /// Stops the arm if it moves; nothing to cancel is no error.

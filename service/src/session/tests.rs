@@ -12,7 +12,7 @@ use surrogate_session::{
 use tonic::{Code, Status};
 
 use super::fake_planner::{Call, FakePlanner, Script, event, succeeded};
-use super::planner::{ExecutionState, GraspCandidate, PlanGoal, PlanRequest, Planned};
+use super::planner::{ExecutionState, GraspCandidate, JogRequest, PlanGoal, PlanRequest, Planned};
 use super::planning::Robot;
 use super::robot_link::RobotLink;
 use crate::frames::{Frame, FrameStore, Payload};
@@ -90,26 +90,25 @@ async fn a_stow_plans_to_the_planners_home_in_the_live_scene() {
     assert_eq!(executes(&calls), [1]);
 }
 
+/// How a stow whose execution reports `last` ends.
+async fn stow_ending_with(last: super::planner::ExecutionEvent) -> (crate::error::ServiceError, Vec<Call>) {
+    let fake = Arc::new(FakePlanner::new(Script { executions: [vec![last]].into(), ..Script::default() }));
+    let e = robot(&fake).stow().await.expect_err("the stow fails");
+    (e, fake.calls())
+}
+
 #[tokio::test]
 async fn a_cancelled_stow_is_a_robot_outcome_in_the_operators_words() {
-    let fake = Arc::new(FakePlanner::new(Script {
-        executions: [vec![event(ExecutionState::Canceled, 0.3, "")]].into(),
-        ..Script::default()
-    }));
-    let e = robot(&fake).stow().await.expect_err("a cancelled stow fails");
+    let (e, _) = stow_ending_with(event(ExecutionState::Canceled, 0.3, "")).await;
     assert_eq!(e.to_string(), "cancelled");
     assert_eq!(Status::from(e).code(), Code::Aborted);
 }
 
 #[tokio::test]
 async fn a_heartbeat_stop_ends_the_stow_and_cancels_it() {
-    let fake = Arc::new(FakePlanner::new(Script {
-        executions: [vec![event(ExecutionState::StoppedHeartbeat, 0.3, "no heartbeat for 300 ms")]].into(),
-        ..Script::default()
-    }));
-    let e = robot(&fake).stow().await.expect_err("a stopped stow fails");
+    let (e, calls) = stow_ending_with(event(ExecutionState::StoppedHeartbeat, 0.3, "no heartbeat for 300 ms")).await;
     assert_eq!(e.to_string(), "stopped: no heartbeat for 300 ms");
-    assert_eq!(fake.calls().last(), Some(&Call::Cancel));
+    assert_eq!(calls.last(), Some(&Call::Cancel));
 }
 
 #[tokio::test]
@@ -165,7 +164,7 @@ async fn a_jog_that_does_not_succeed_is_a_robot_outcome() {
     }));
     let e = robot(&fake).jog(3, 0.05, None).await.expect_err("the jog fails");
     assert_eq!(e.to_string(), "jog ended Aborted: joint 3 at its limit");
-    assert_eq!(fake.calls(), [Call::Jog { joint: 3, delta: 0.05, mechanism: None }]);
+    assert_eq!(fake.calls(), [Call::Jog(JogRequest { joint: 3, delta: 0.05, mechanism: None })]);
 }
 
 /// The world model at GRASPS_READY for a drawer pulled along -x, grasped at (0.5, 0, 0.5).

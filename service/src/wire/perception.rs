@@ -15,7 +15,7 @@ use surrogate_proto::v1::{
 
 use super::frames::vector3;
 use crate::error::ServiceError;
-use crate::perception::joints::{FitOutcome, FittedHypothesis};
+use crate::perception::joints::{FitOutcome, FittedHypothesis, axis_of};
 use crate::perception::segments::{SelectOutcome, SelectView, StepOutcome, SuggestOutcome};
 use crate::perception::tracking::{SupervisorAxis, TrackEvent, TrackRequest, TrackedJoint};
 
@@ -124,19 +124,20 @@ pub fn decode_circle_method(method: i32) -> Result<FMethod, ServiceError> {
 }
 
 pub fn encode_hypothesis(h: &FittedHypothesis) -> JointHypothesis {
-    let (point, dir) = h.axis_in_camera();
-    let kind = if point.is_some() { JointKind::Revolute } else { JointKind::Prismatic };
     let c = &h.in_camera;
+    let (point, dir) = axis_of(c);
+    let kind = if point.is_some() { JointKind::Revolute } else { JointKind::Prismatic };
+    let base = h.in_base.as_ref().map(|b| (axis_of(b), b));
     JointHypothesis {
         kind: kind as i32,
         axis_point_in_camera: point.as_ref().map(vector),
         axis_direction_in_camera: Some(vector(&dir)),
         grasp_point_in_camera: Some(vector(&c.grasp_point_m)),
         force_direction_in_camera: Some(vector(&c.force_direction)),
-        axis_point_in_base: h.in_base.and_then(|b| b.axis_point).as_ref().map(vector),
-        axis_direction_in_base: h.in_base.map(|b| vector(&b.axis_direction)),
-        grasp_point_in_base: h.in_base.map(|b| vector(&b.grasp_point)),
-        force_direction_in_base: h.in_base.map(|b| vector(&b.force_direction)),
+        axis_point_in_base: base.and_then(|((p, _), _)| p).as_ref().map(vector),
+        axis_direction_in_base: base.map(|((_, d), _)| vector(&d)),
+        grasp_point_in_base: base.map(|(_, b)| vector(&b.grasp_point_m)),
+        force_direction_in_base: base.map(|(_, b)| vector(&b.force_direction)),
         axis_direction_std_rad: c.standard_error.direction_rad,
         position_std_m: c.standard_error.position_m,
         radius_m: c.evidence.radius_m.unwrap_or(0.0),
@@ -198,20 +199,21 @@ pub fn encode_tracked_joint(j: &TrackedJoint) -> JointEstimate {
 }
 
 pub fn encode_track_event(e: &TrackEvent) -> TrackUpdate {
-    let state = match e.state {
+    let u = &e.update;
+    let state = match u.state {
         TState::Tracking => TrackState::Tracking,
         TState::Degraded => TrackState::Degraded,
         TState::Lost => TrackState::Lost,
     };
     TrackUpdate {
         frame_id: e.frame_id,
-        camera_from_segment: Some(convert::encode_transform(&e.camera_from_segment)),
-        base_from_segment: e.base_from_segment.as_ref().map(convert::encode_transform),
-        fitness: e.fitness,
-        inlier_ratio: e.inlier_ratio,
-        inlier_rmse_m: e.inlier_rmse_m,
+        camera_from_segment: Some(convert::encode_transform(&u.camera_from_segment)),
+        base_from_segment: u.base_from_segment.as_ref().map(convert::encode_transform),
+        fitness: u.fitness,
+        inlier_ratio: u.inlier_ratio,
+        inlier_rmse_m: u.inlier_rmse_m,
         state: state as i32,
-        reason: e.reason.clone(),
+        reason: u.reason.clone().unwrap_or_default(),
         joint: Some(encode_tracked_joint(&e.joint)),
         frames_skipped: e.frames_skipped,
         backend: e.backend.clone(),

@@ -127,11 +127,11 @@ pub fn decode_preview(r: &pb::PreviewResponse) -> MotionPreview {
     }
 }
 
-/// An execution state from the wire; unknown values are Unspecified.
+/// An execution state from the wire. A planner that names none (UNSPECIFIED, or a value this
+/// service does not know) runs nothing it can report on: Idle.
 pub fn decode_execution_state(state: i32) -> ExecutionState {
     match pb::ExecutionState::try_from(state).unwrap_or(pb::ExecutionState::Unspecified) {
-        pb::ExecutionState::Unspecified => ExecutionState::Unspecified,
-        pb::ExecutionState::Idle => ExecutionState::Idle,
+        pb::ExecutionState::Unspecified | pb::ExecutionState::Idle => ExecutionState::Idle,
         pb::ExecutionState::Executing => ExecutionState::Executing,
         pb::ExecutionState::Pausing => ExecutionState::Pausing,
         pb::ExecutionState::Paused => ExecutionState::Paused,

@@ -1,9 +1,11 @@
 //! Surrogate's gRPC API, package `surrogate.v1`: the code generated from
 //! `proto/surrogate/v1/*.proto`, the encoded descriptor set for reflection,
-//! and [`convert`], which validates wire messages at the edge and turns them
-//! into the compute engine's types (and back).
+//! [`convert`], which validates wire messages at the edge and turns them into the
+//! compute engine's types (and back), and plain `From` conversions of geometry to and from
+//! nalgebra ([`geometry`]).
 
 pub mod convert;
+pub mod geometry;
 
 /// Generated code, laid out like the proto packages.
 pub mod surrogate {

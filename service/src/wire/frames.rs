@@ -337,10 +337,6 @@ pub fn isometry_of_pose(p: &surrogate_sim::Pose) -> Isometry3<f64> {
     )
 }
 
-pub fn vector3(v: [f64; 3]) -> pb::Vector3 {
-    pb::Vector3 { x: v[0], y: v[1], z: v[2] }
-}
-
 pub fn encode_mechanism(m: &surrogate_sim::MechanismTruth) -> pb::MechanismState {
     pb::MechanismState {
         name: m.name.clone(),
@@ -350,8 +346,8 @@ pub fn encode_mechanism(m: &surrogate_sim::MechanismTruth) -> pb::MechanismState
         lower: m.lower,
         upper: m.upper,
         base_from_moving: Some(convert::encode_transform(&isometry_of_pose(&m.base_from_moving))),
-        axis_origin_in_base: Some(vector3(m.axis_origin_in_base)),
-        axis_direction_in_base: Some(vector3(m.axis_direction_in_base)),
+        axis_origin_in_base: Some(m.axis_origin_in_base.into()),
+        axis_direction_in_base: Some(m.axis_direction_in_base.into()),
     }
 }
 

@@ -13,16 +13,10 @@ use surrogate_proto::v1::{
     TrackUpdate,
 };
 
-use super::frames::vector3;
 use crate::error::ServiceError;
 use crate::perception::joints::{FitOutcome, FittedHypothesis, axis_of};
 use crate::perception::segments::{SelectOutcome, SelectView, StepOutcome, SuggestOutcome};
 use crate::perception::tracking::{SupervisorAxis, TrackEvent, TrackRequest, TrackedJoint};
-
-/// A nalgebra vector on the wire.
-pub fn vector(v: &NVector3<f64>) -> pb::Vector3 {
-    vector3([v.x, v.y, v.z])
-}
 
 /// A selection operation from the wire; None for UNSPECIFIED and unknown values.
 pub fn select_op(op: i32) -> Option<SegOp> {
@@ -87,10 +81,10 @@ pub fn encode_suggestion(s: &Suggestion) -> SegmentSuggestion {
     SegmentSuggestion {
         rank: s.rank as u32,
         indices: s.indices.clone(),
-        plane_normal_in_camera: Some(vector3(s.plane.normal)),
+        plane_normal_in_camera: Some(s.plane.normal.into()),
         plane_d_m: s.plane.d,
         score: s.score,
-        centroid_in_camera: Some(vector3(s.centroid_m)),
+        centroid_in_camera: Some(s.centroid_m.into()),
         diameter_m: s.diameter_m,
     }
 }
@@ -130,14 +124,14 @@ pub fn encode_hypothesis(h: &FittedHypothesis) -> JointHypothesis {
     let base = h.in_base.as_ref().map(|b| (axis_of(b), b));
     JointHypothesis {
         kind: kind as i32,
-        axis_point_in_camera: point.as_ref().map(vector),
-        axis_direction_in_camera: Some(vector(&dir)),
-        grasp_point_in_camera: Some(vector(&c.grasp_point_m)),
-        force_direction_in_camera: Some(vector(&c.force_direction)),
-        axis_point_in_base: base.and_then(|((p, _), _)| p).as_ref().map(vector),
-        axis_direction_in_base: base.map(|((_, d), _)| vector(&d)),
-        grasp_point_in_base: base.map(|(_, b)| vector(&b.grasp_point_m)),
-        force_direction_in_base: base.map(|(_, b)| vector(&b.force_direction)),
+        axis_point_in_camera: point.as_ref().map(Into::into),
+        axis_direction_in_camera: Some(dir.into()),
+        grasp_point_in_camera: Some(c.grasp_point_m.into()),
+        force_direction_in_camera: Some(c.force_direction.into()),
+        axis_point_in_base: base.and_then(|((p, _), _)| p).as_ref().map(Into::into),
+        axis_direction_in_base: base.map(|((_, d), _)| d.into()),
+        grasp_point_in_base: base.map(|(_, b)| b.grasp_point_m.into()),
+        force_direction_in_base: base.map(|(_, b)| b.force_direction.into()),
         axis_direction_std_rad: c.standard_error.direction_rad,
         position_std_m: c.standard_error.position_m,
         radius_m: c.evidence.radius_m.unwrap_or(0.0),
@@ -187,8 +181,8 @@ pub fn joint_class(c: AClass) -> JointClass {
 pub fn encode_tracked_joint(j: &TrackedJoint) -> JointEstimate {
     JointEstimate {
         class: joint_class(j.class) as i32,
-        axis_direction: j.axis_direction_in_base.as_ref().map(vector),
-        axis_point: j.axis_point_in_base.as_ref().map(vector),
+        axis_direction: j.axis_direction_in_base.as_ref().map(Into::into),
+        axis_point: j.axis_point_in_base.as_ref().map(Into::into),
         travel: j.travel,
         confidence: j.confidence,
         samples: j.samples,

@@ -1,11 +1,10 @@
 //! The planner service's messages: the driver's requests in domain types
 //! ([`crate::session::planner`]) encoded, the planner's answers decoded.
 
-use nalgebra::{Isometry3, Point3 as NPoint3};
+use nalgebra::Isometry3;
 use surrogate_proto::convert::{decode_transform, encode_points};
 use surrogate_proto::v1 as pb;
 
-use super::perception::vector;
 use crate::session::planner::{
     AffordanceMotion, CollisionScene, ExecutionEvent, ExecutionState, GraspCandidate, GraspRequest, HeldMechanism,
     MotionPreview, MotionRequest, PlanGoal, PlanRequest, Planned,
@@ -17,10 +16,6 @@ pub const BASE_FRAME_ID: &str = "base_link";
 /// A pose from the planner (well formed by construction; absent or invalid: identity).
 pub fn isometry(t: Option<&pb::Transform>) -> Isometry3<f64> {
     t.and_then(|t| decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
-}
-
-fn point(p: &NPoint3<f64>) -> pb::Vector3 {
-    vector(&p.coords)
 }
 
 fn cloud(points: &[[f32; 3]], stamp: Option<prost_types::Timestamp>) -> pb::PointCloud2 {
@@ -38,7 +33,7 @@ pub fn encode_scene(s: &CollisionScene) -> pb::CollisionScene {
 pub fn encode_grasp_request(r: &GraspRequest) -> pb::PlanGraspsRequest {
     pb::PlanGraspsRequest {
         segment: Some(cloud(&r.segment_in_base, None)),
-        plane_normal: Some(vector(&r.plane_normal_in_base)),
+        plane_normal: Some(r.plane_normal_in_base.into()),
         support: None,
         max_grasps: r.max_grasps,
         check_reach: r.check_reach,
@@ -85,8 +80,8 @@ pub fn encode_held(m: &HeldMechanism) -> pb::HeldMechanism {
         initial_value: m.initial_value,
         lower: m.lower,
         upper: m.upper,
-        joint_axis_origin: Some(point(&m.joint_axis_origin)),
-        joint_axis_direction: Some(vector(&m.joint_axis_direction)),
+        joint_axis_origin: Some(m.joint_axis_origin.into()),
+        joint_axis_direction: Some(m.joint_axis_direction.into()),
         joint_revolute: m.joint_revolute,
     }
 }
@@ -95,19 +90,19 @@ pub fn encode_motion_request(r: &MotionRequest) -> pb::PreviewRequest {
     pb::PreviewRequest {
         grasp_positions: r.grasp_positions.clone(),
         plan_id: r.after_plan_id,
-        grasp_point: Some(point(&r.grasp_point)),
-        force_direction: Some(vector(&r.force_direction)),
+        grasp_point: Some(r.grasp_point.into()),
+        force_direction: Some(r.force_direction.into()),
         motion: Some(match r.motion {
             AffordanceMotion::Revolute { axis_origin, axis_direction, angle_rad } => {
                 pb::preview_request::Motion::Revolute(pb::RevoluteMotion {
-                    axis_origin: Some(point(&axis_origin)),
-                    axis_direction: Some(vector(&axis_direction)),
+                    axis_origin: Some(axis_origin.into()),
+                    axis_direction: Some(axis_direction.into()),
                     angle_rad,
                 })
             }
             AffordanceMotion::Prismatic { axis_direction, distance_m } => {
                 pb::preview_request::Motion::Prismatic(pb::PrismaticMotion {
-                    axis_direction: Some(vector(&axis_direction)),
+                    axis_direction: Some(axis_direction.into()),
                     distance_m,
                 })
             }

@@ -7,7 +7,6 @@ use surrogate_session::{
     Affordance, AutonomyLevel, Command, CommandKind, JointKind, Phase, PixelRect, SelectOp, ViewCamera, WorldState,
 };
 
-use super::frames::vector3;
 use crate::error::ServiceError;
 
 fn select_op(op: SelectOp) -> pb::SelectOp {
@@ -159,10 +158,10 @@ fn encode_affordance(a: &Affordance) -> pb::Affordance {
             JointKind::Revolute => pb::JointKind::Revolute,
             JointKind::Prismatic => pb::JointKind::Prismatic,
         } as i32,
-        axis_point_in_base: Some(vector3(a.axis_point_m)),
-        axis_direction_in_base: Some(vector3(a.axis_direction)),
-        grasp_point_in_base: Some(vector3(a.grasp_point_m)),
-        force_direction_in_base: Some(vector3(a.force_direction)),
+        axis_point_in_base: Some(a.axis_point_m.into()),
+        axis_direction_in_base: Some(a.axis_direction.into()),
+        grasp_point_in_base: Some(a.grasp_point_m.into()),
+        force_direction_in_base: Some(a.force_direction.into()),
         goal: a.goal,
     }
 }
@@ -192,8 +191,8 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
             .map(|g| pb::SuggestionSummary {
                 points: g.points,
                 score: g.score,
-                centroid: Some(vector3(g.centroid_m)),
-                normal: Some(vector3(g.normal)),
+                centroid: Some(g.centroid_m.into()),
+                normal: Some(g.normal.into()),
             })
             .collect(),
         current_suggestion: s.current_suggestion.map(|i| i as u32),
@@ -220,8 +219,8 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
             .map(|g| pb::GraspSummary {
                 quality: g.quality,
                 reason: g.reason.clone(),
-                position_in_base: Some(vector3(g.position_m)),
-                approach_in_base: Some(vector3(g.approach)),
+                position_in_base: Some(g.position_m.into()),
+                approach_in_base: Some(g.approach.into()),
                 reachable: g.reachable,
                 unreachable_reason: g.unreachable_reason.clone(),
             })
@@ -231,14 +230,14 @@ pub fn encode_state(s: &WorldState) -> pb::WorldState {
             waypoints: p.waypoints,
             duration_s: p.duration_s,
             reachable_fraction: p.reachable_fraction,
-            tool_path_in_base: p.tool_path_m.iter().map(|&q| vector3(q)).collect(),
+            tool_path_in_base: p.tool_path_m.iter().map(|&q| q.into()).collect(),
             joint_path: p.joint_path.iter().map(|q| pb::JointWaypoint { positions: q.clone() }).collect(),
             grasp_waypoint: p.grasp_waypoint,
         }),
         progress: s.progress.map(|p| pb::ExecutionProgress { fraction: p.fraction, time_s: p.time_s }),
         estimate: s.estimate.as_ref().map(|e| pb::EstimateSummary {
             class_name: e.class.clone(),
-            axis_direction_in_base: e.axis_direction.map(vector3),
+            axis_direction_in_base: e.axis_direction.map(Into::into),
             confidence: e.confidence,
             axis_difference_rad: e.axis_difference_rad,
         }),

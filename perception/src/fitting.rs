@@ -44,6 +44,9 @@ pub enum FitError {
     TooFewPoints { name: &'static str, needed: usize, got: usize },
     #[error("`{name}` is degenerate: {reason}")]
     Degenerate { name: &'static str, reason: String },
+    /// A kernel failed while working on `name` for a reason other than bad input (a lost GPU).
+    #[error("`{name}`: compute kernel failed: {source}")]
+    Compute { name: &'static str, source: surrogate_compute::ComputeError },
 }
 
 impl FitError {
@@ -60,7 +63,8 @@ impl FitError {
         match self {
             FitError::InvalidParameter { name, .. }
             | FitError::TooFewPoints { name, .. }
-            | FitError::Degenerate { name, .. } => name,
+            | FitError::Degenerate { name, .. }
+            | FitError::Compute { name, .. } => name,
         }
     }
 }

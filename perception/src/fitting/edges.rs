@@ -4,6 +4,7 @@
 //! service through OpenCV), so this crate stays free of image-processing dependencies.
 
 use nalgebra::Vector3;
+use surrogate_compute::ComputeError;
 use surrogate_compute::{Cloud, DepthImage, EdgeMask, Intrinsics, Kernels};
 
 use super::FitError;
@@ -97,8 +98,11 @@ pub fn lift_segment_edges(
             filled.depth_m[i] = nearest;
         }
     }
-    let lifted =
-        k.project_edges(&masked, &filled, intrinsics).map_err(|e| FitError::invalid("edges", e.to_string()))?;
+    let lifted = k.project_edges(&masked, &filled, intrinsics).map_err(|e| match e {
+        // Bad input keeps its shape; a failing kernel is no fault of the edges.
+        ComputeError::InvalidInput { .. } => FitError::invalid("edges", e.to_string()),
+        e => FitError::Compute { name: "edges", source: e },
+    })?;
     Ok(lifted.into_iter().map(|e| EdgePixel { u: e.u, v: e.v, point_in_camera_m: e.point }).collect())
 }
 

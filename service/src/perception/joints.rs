@@ -113,6 +113,7 @@ impl PerceptionApi {
                         FitError::TooFewPoints { name: "segment", .. } => {
                             ServiceError::invalid("selection_id", "the segment has fewer than 3 points with depth")
                         }
+                        FitError::Compute { source, .. } => ServiceError::Compute(source),
                         e => ServiceError::invalid(e.parameter(), e.to_string()),
                     })?;
             let incidence_deg = fit.incidence_rad.to_degrees();

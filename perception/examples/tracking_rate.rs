@@ -6,7 +6,7 @@
 //! The default is the drawer (its front and sides at ~1 m: a ~7-7.7k point segment, thinned
 //! to 2000 model points), the 640x480 stream with a 5k-20k point segment that the rate
 //! target names; `--mechanism lever` measures the accuracy case (1.7k points). The targets
-//! are in the README's "Perception on a selection".
+//! are in docs/perception.md.
 //!
 //! `cargo run --release -p surrogate-perception --example tracking_rate -- [--frames 300]
 //!  [--mechanism drawer|lever|...] [--speed PER_S] [--normals roi|full] [--prediction hold|velocity]

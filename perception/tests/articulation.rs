@@ -1,5 +1,5 @@
-//! Joint estimation from motion: accuracy batches mirroring the targets (README, Perception on
-//! a selection), robustness, and the API's contracts. Every batch is seeded; the measured
+//! Joint estimation from motion: accuracy batches mirroring the targets (docs/perception.md),
+//! robustness, and the API's contracts. Every batch is seeded; the measured
 //! figures are printed (`cargo test -p surrogate-perception --test articulation -- --nocapture`).
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};

@@ -185,7 +185,7 @@ fn report(label: &str, name: &str, r: &[f64], a: &[f64]) {
     );
 }
 
-/// Accuracy targets (README, Perception on a selection) on arcs with `span_deg` visible;
+/// Accuracy targets (docs/perception.md) on arcs with `span_deg` visible;
 /// returns the own-plane and MLS figures for comparison.
 fn check_wheel_targets(label: &str, span_deg: (f64, f64)) -> (f64, f64) {
     let hyper = CircleMethod::HyperLm;
@@ -565,9 +565,14 @@ fn chain_of(points_m: Vec<Vector3<f64>>) -> EdgeChain {
     }
 }
 
+/// A whole circle of `radius_m` about `center_m`, facing the camera, from angle 0.
+fn face_on_circle(center_m: Vector3<f64>, radius_m: f64) -> ArcSpec {
+    ArcSpec { center_m, axis: -Vector3::z(), radius_m, start_rad: 0.0, span_rad: TAU }
+}
+
 /// A rim of 0.15 m radius 1 m ahead, facing the camera, from angle 0 over `span_rad`.
 fn face_on_rim(span_rad: f64) -> ArcSpec {
-    ArcSpec { center_m: Vector3::new(0.0, 0.0, 1.0), axis: -Vector3::z(), radius_m: 0.15, start_rad: 0.0, span_rad }
+    ArcSpec { span_rad, ..face_on_circle(Vector3::new(0.0, 0.0, 1.0), 0.15) }
 }
 
 fn wheel_segment(spec: &ArcSpec) -> SegmentInfo {
@@ -810,13 +815,7 @@ fn linking_splits_at_a_junction_and_handles_staircases() {
 fn linking_closes_loops_drops_missing_depth_and_is_order_independent() {
     let camera = PinholeCamera::default();
     let mut rng = synthetic::rng(80);
-    let spec = ArcSpec {
-        center_m: Vector3::new(0.0, 0.0, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.1,
-        start_rad: 0.0,
-        span_rad: TAU,
-    };
+    let spec = face_on_circle(Vector3::new(0.0, 0.0, 1.0), 0.1);
     let mut edges = synthetic::arc_edge_pixels(&camera, &spec, 0.0, &mut rng);
     let chains = link_edge_chains(&edges, camera.width, camera.height, &LinkParams::default()).expect("link");
     assert_eq!(chains.len(), 1);
@@ -865,13 +864,7 @@ fn invalid_parameters_are_named() {
     let nan = [Vector3::new(f64::NAN, 0.0, 0.0), Vector3::zeros(), Vector3::x()];
     assert_eq!(fit_line_3d(&nan).expect_err("nan").parameter(), "points");
 
-    let spec = ArcSpec {
-        center_m: Vector3::new(0.0, 0.0, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.1,
-        start_rad: 0.0,
-        span_rad: TAU,
-    };
+    let spec = face_on_circle(Vector3::new(0.0, 0.0, 1.0), 0.1);
     let segment = wheel_segment(&spec);
     let params = ModelFitParams { min_diameter_fraction: 0.0, ..ModelFitParams::default() };
     assert_eq!(fit_joint_models(&[], &segment, &params).expect_err("p").parameter(), "min_diameter_fraction");
@@ -918,13 +911,7 @@ proptest::proptest! {
 #[test]
 fn a_leaning_short_rim_outline_is_fitted_in_the_wheel_plane_and_grasped_nearest_the_camera() {
     let mut rng = synthetic::rng(64);
-    let truth = ArcSpec {
-        center_m: Vector3::new(0.0, 0.2, 1.0),
-        axis: -Vector3::z(),
-        radius_m: 0.12,
-        start_rad: 0.0,
-        span_rad: TAU,
-    };
+    let truth = face_on_circle(Vector3::new(0.0, 0.2, 1.0), 0.12);
     // The rim's seen surface: an annulus 2 cm wide all round, 1 mm noise.
     let [e0, e1] = truth.basis();
     let noise = rand_distr::Normal::new(0.0, 0.001).expect("normal");

@@ -1,6 +1,6 @@
 //! Joint models fitted from Canny edges on the simulated busy box, through the whole
 //! pipeline the service runs: rough rectangle, best segment suggestion, edges near it lifted
-//! into 3D, chains, fits. The targets (README, Perception on a selection): for wheels and
+//! into 3D, chains, fits. The targets (docs/perception.md): for wheels and
 //! valves at about 1 m with at least 60 degrees of rim visible, median radius error at most
 //! 5 mm and median axis error at most 3 degrees; lever and flap hinge axes within 5 degrees.
 //!
@@ -8,21 +8,17 @@
 //! outer and inner outlines (rim radius plus or minus the tube radius), not its centreline.
 
 use nalgebra::Vector3;
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64;
 use surrogate_compute::normals::NormalParams;
 use surrogate_compute::{DepthImage, EdgeMask, Intrinsics, Kernels};
 use surrogate_imgproc::{CannyParams, canny_rgb8};
 use surrogate_perception::fitting::{
     EdgeLiftParams, JointKind, LinkParams, ModelFitParams, SegmentEdgesInput, fit_segment,
 };
-use surrogate_perception::segmentation::{
-    PixelRect, SelectOp, Selection, SuggestParams, ViewCamera, normals_for_selection, suggest_segments,
-};
+use surrogate_perception::segmentation::{SuggestParams, normals_for_selection, suggest_segments};
 use surrogate_sim::{MechanismKind, Renderer, Scene, VirtualKinect};
 
 mod common;
-use common::{cpu, gpu};
+use common::{busy_box_at_random_joints, cpu, gpu, graspable_labels, rough_selection};
 
 #[derive(Debug, Default)]
 struct Figures {
@@ -48,6 +44,18 @@ struct Figures {
     off_part: usize,
 }
 
+impl Figures {
+    /// A case that got no model, wherever in the pipeline it stopped.
+    fn no_model(&mut self, wheel: bool, edge_on: bool) {
+        if wheel {
+            self.wheel_no_model += 1
+        } else {
+            self.hinge_no_model += 1;
+            self.flaps_edge_on_no_model += usize::from(edge_on);
+        }
+    }
+}
+
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
@@ -64,13 +72,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
     let camera_from_base = camera.base_from_camera.inverse();
     let intr = Intrinsics::KINECT_640X480;
     for &layout in layouts {
-        let mut scene = if layout == 0 { Scene::default_busy_box() } else { Scene::random_busy_box(layout) };
-        let mut rng = Pcg64::seed_from_u64(2000 + layout);
-        let joints: Vec<(String, f64, f64)> =
-            scene.mechanisms.iter().map(|m| (m.name.clone(), m.joint.lower, m.joint.upper)).collect();
-        for (name, lo, hi) in joints {
-            scene.set_joint(&name, rng.random_range(lo..=hi)).expect("within limits");
-        }
+        let scene = busy_box_at_random_joints(layout, 2000 + layout);
         let frame = Renderer::new(camera.clone()).render(&scene, 0, 0.0, 11 + layout);
         let depth = DepthImage { width: frame.width, height: frame.height, depth_m: frame.depth_m.clone() };
         let cloud = k.unproject(&depth, &intr).expect("unproject");
@@ -82,12 +84,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
             if !(wheel || hinge) {
                 continue;
             }
-            let labels: Vec<u16> = scene
-                .labels()
-                .iter()
-                .filter(|l| l.mechanism.as_deref() == Some(m.name.as_str()) && l.planar_graspable)
-                .map(|l| l.id)
-                .collect();
+            let labels = graspable_labels(&scene, &m.name);
             let truth: Vec<u32> =
                 (0..frame.labels.len() as u32).filter(|&i| labels.contains(&frame.labels[i as usize])).collect();
             let (origin, axis) = m.axis_in_base();
@@ -108,19 +105,12 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                 angle_deg(&lid_normal, &lid_centre.coords) > 75.0
             };
             fig.flaps_edge_on += usize::from(edge_on);
-            let rect = rough_rect(&truth, frame.width, frame.height, 1.5);
-            let mut sel = Selection::for_cloud(&cloud);
-            sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(intr), &cloud).expect("select");
+            let sel = rough_selection(&cloud, &truth);
             let normals = normals_for_selection(k, &cloud, &sel, &NormalParams::default()).expect("normals");
             let params = SuggestParams { seed: layout, ..SuggestParams::default() };
             let s = suggest_segments(k, &cloud, &normals, Some(&frame.rgb), &sel, &params).expect("suggest");
             let Some(best) = s.first() else {
-                if wheel {
-                    fig.wheel_no_model += 1
-                } else {
-                    fig.hinge_no_model += 1;
-                    fig.flaps_edge_on_no_model += usize::from(edge_on);
-                }
+                fig.no_model(wheel, edge_on);
                 continue;
             };
             let on_part = best.indices.iter().filter(|i| truth.contains(i)).count();
@@ -160,12 +150,7 @@ fn run(k: &dyn Kernels, layouts: &[u64]) -> Figures {
                     fit.chains,
                     if edge_on { ", seen edge-on" } else { "" }
                 );
-                if wheel {
-                    fig.wheel_no_model += 1
-                } else {
-                    fig.hinge_no_model += 1;
-                    fig.flaps_edge_on_no_model += usize::from(edge_on);
-                }
+                fig.no_model(wheel, edge_on);
                 continue;
             };
             let axis_err = angle_deg(dir, &axis_cam);
@@ -259,21 +244,6 @@ fn rim_visible_deg(frame: &surrogate_sim::RenderedFrame, scene: &Scene, m: &surr
         bins[((a / 10.0) as usize).min(35)] = true;
     }
     bins.iter().filter(|&&b| b).count() as f64 * 10.0
-}
-
-fn rough_rect(pixels: &[u32], width: u32, height: u32, factor: f64) -> PixelRect {
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for &i in pixels {
-        let (u, v) = ((i % width) as f64, (i / width) as f64);
-        (u0, v0, u1, v1) = (u0.min(u - 0.5), v0.min(v - 0.5), u1.max(u + 0.5), v1.max(v + 0.5));
-    }
-    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, (u1 - u0) / 2.0 * factor, (v1 - v0) / 2.0 * factor);
-    PixelRect {
-        u_min: (cu - hu).max(-0.5),
-        v_min: (cv - hv).max(-0.5),
-        u_max: (cu + hu).min(width as f64 - 0.5),
-        v_max: (cv + hv).min(height as f64 - 0.5),
-    }
 }
 
 #[test]

@@ -17,7 +17,7 @@ use surrogate_sim::{MechanismKind, RenderedFrame, Renderer, Scene, VirtualKinect
 // ---------------------------------------------------------------- backends
 
 mod common;
-use common::{cpu, gpu};
+use common::{busy_box_at_random_joints, cpu, gpu, graspable_labels, rough_selection};
 
 /// How big a case is per backend: lavapipe on a 2-core CI machine is slow.
 #[derive(Clone, Copy)]
@@ -368,14 +368,7 @@ struct SimFrame {
 
 /// Layout `layout` (0 = the default busy box) with every joint at a random value.
 fn sim_frame(k: &dyn Kernels, layout: u64) -> SimFrame {
-    let mut scene = if layout == 0 { Scene::default_busy_box() } else { Scene::random_busy_box(layout) };
-    let mut rng = Pcg64::seed_from_u64(1000 + layout);
-    let joints: Vec<(String, f64, f64)> =
-        scene.mechanisms.iter().map(|m| (m.name.clone(), m.joint.lower, m.joint.upper)).collect();
-    for (name, lo, hi) in joints {
-        scene.set_joint(&name, rng.random_range(lo..=hi)).expect("within limits");
-    }
-    render(k, scene, VirtualKinect::default_pr2(), 7 + layout)
+    render(k, busy_box_at_random_joints(layout, 1000 + layout), VirtualKinect::default_pr2(), 7 + layout)
 }
 
 /// The tasks layout at its start values, seen from the stance the tasks use (what the demo
@@ -459,14 +452,7 @@ fn label_pixels(f: &SimFrame, labels: &[u16]) -> Vec<u32> {
 /// thick) that is the whole visible plate, edges included; for the soda box one side, as
 /// one plane is one face of a box.
 fn truth_set(f: &SimFrame, mechanism: &str, kind: MechanismKind) -> Vec<u32> {
-    let labels: Vec<u16> = f
-        .scene
-        .labels()
-        .iter()
-        .filter(|l| l.mechanism.as_deref() == Some(mechanism) && l.planar_graspable)
-        .map(|l| l.id)
-        .collect();
-    let pixels = label_pixels(f, &labels);
+    let pixels = label_pixels(f, &graspable_labels(&f.scene, mechanism));
     match kind {
         MechanismKind::ValveWheel | MechanismKind::SteeringWheel => pixels,
         _ => {
@@ -474,22 +460,6 @@ fn truth_set(f: &SimFrame, mechanism: &str, kind: MechanismKind) -> Vec<u32> {
             let Some((n, offset, _)) = faces.into_iter().next() else { return Vec::new() };
             hits.into_iter().filter(|(_, p)| (n.dot(p) - offset).abs() <= SLAB_M).map(|(i, _)| i).collect()
         }
-    }
-}
-
-/// `pixels`' bounding box scaled by `factor` about its centre, clamped to the image.
-fn rough_rect(pixels: &[u32], width: u32, height: u32, factor: f64) -> PixelRect {
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for &i in pixels {
-        let (u, v) = ((i % width) as f64, (i / width) as f64);
-        (u0, v0, u1, v1) = (u0.min(u - 0.5), v0.min(v - 0.5), u1.max(u + 0.5), v1.max(v + 0.5));
-    }
-    let (cu, cv, hu, hv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0, (u1 - u0) / 2.0 * factor, (v1 - v0) / 2.0 * factor);
-    PixelRect {
-        u_min: (cu - hu).max(-0.5),
-        v_min: (cv - hv).max(-0.5),
-        u_max: (cu + hu).min(width as f64 - 0.5),
-        v_max: (cv + hv).min(height as f64 - 0.5),
     }
 }
 
@@ -512,9 +482,7 @@ fn busy_box_accuracy(k: &dyn Kernels, required_fraction: f64) {
                 skipped += 1;
                 continue;
             }
-            let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
-            let mut sel = Selection::for_cloud(&f.cloud);
-            sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+            let sel = rough_selection(&f.cloud, &truth);
             let mut params = SuggestParams { seed: layout, ..SuggestParams::default() };
             if std::env::var("SEG_NO_ABSORB").is_ok() {
                 params.absorb_slab_m = 0.0;
@@ -603,9 +571,7 @@ fn box_faces_never_merge(k: &dyn Kernels) {
         let pixels = label_pixels(&f, &[label]);
         let faces: Vec<Vec<u32>> = faces(&f, &pixels).into_iter().filter(|f| f.len() >= 200).collect();
         assert!(faces.len() >= 2, "layout {layout}: the box shows {} faces of 200 px", faces.len());
-        let rect = rough_rect(&pixels, f.cloud.width, f.cloud.height, 1.5);
-        let mut sel = Selection::for_cloud(&f.cloud);
-        sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+        let sel = rough_selection(&f.cloud, &pixels);
         let s = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &SuggestParams::default())
             .expect("suggest");
         let cover = |sug: &Suggestion, face: &[u32]| {
@@ -629,9 +595,7 @@ fn box_faces_never_merge(k: &dyn Kernels) {
 fn suggestions_are_reproducible(k: &dyn Kernels) {
     let f = sim_frame(k, 0);
     let truth = truth_set(&f, "drawer", MechanismKind::Drawer);
-    let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
-    let mut sel = Selection::for_cloud(&f.cloud);
-    sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+    let sel = rough_selection(&f.cloud, &truth);
     let p = SuggestParams { seed: 11, ..SuggestParams::default() };
     let a = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &p).expect("a");
     let b = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &p).expect("b");
@@ -643,9 +607,7 @@ fn suggestions_are_reproducible(k: &dyn Kernels) {
 fn selection_normals_match_full_frame(k: &dyn Kernels) {
     let f = sim_frame(k, 0);
     let truth = truth_set(&f, "lever", MechanismKind::Lever);
-    let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
-    let mut sel = Selection::for_cloud(&f.cloud);
-    sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+    let mut sel = rough_selection(&f.cloud, &truth);
     // A second rectangle at the image corner: the crop reaches the border.
     sel.apply(SelectOp::Add, &px_rect(0, 0, 20, 10), &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud)
         .expect("select");
@@ -694,9 +656,7 @@ fn tasks_layout_suggestions_are_whole_parts(k: &dyn Kernels) {
         if truth.len() < MIN_TRUTH_PIXELS {
             continue;
         }
-        let rect = rough_rect(&truth, f.cloud.width, f.cloud.height, 1.5);
-        let mut sel = Selection::for_cloud(&f.cloud);
-        sel.apply(SelectOp::Add, &rect, &ViewCamera::sensor(Intrinsics::KINECT_640X480), &f.cloud).expect("select");
+        let sel = rough_selection(&f.cloud, &truth);
         let s = suggest_segments(k, &f.cloud, &f.normals, Some(&f.frame.rgb), &sel, &SuggestParams::default())
             .expect("suggest");
         let best = s.first().map_or(0.0, |s| iou(&s.indices, &truth));
@@ -728,7 +688,7 @@ fn tasks_layout_suggestions_are_whole_parts(k: &dyn Kernels) {
     assert_eq!(checked, 5, "lever, valve, drawer, soda box and faucet are in view");
 }
 
-// The IoU target (README, Perception on a selection): the best suggestion reaches IoU 0.85
+// The IoU target (docs/perception.md): the best suggestion reaches IoU 0.85
 // in at least 90% of the seeded cases. On the CPU 77 of 84 (92%): lever, faucet, soda box,
 // drawer 12/12, box flap and steering wheel 10, valve 9 (one valve hidden behind the soda
 // box, whose top ranks first).

@@ -127,6 +127,35 @@ pub struct TrackUpdate {
     pub reason: Option<String>,
 }
 
+impl TrackUpdate {
+    /// The one place a frame's figures become its answer, accepted or held, so the two
+    /// cannot drift apart in what they report.
+    fn from_quality(
+        sequence: u64,
+        camera_from_segment: Isometry3<f64>,
+        base_from_camera: Option<&Isometry3<f64>>,
+        quality: Quality,
+        iterations: u32,
+        state: TrackState,
+        reason: Option<String>,
+    ) -> Self {
+        Self {
+            sequence,
+            camera_from_segment,
+            base_from_segment: base_from_camera.map(|b| b * camera_from_segment),
+            fitness: quality.fitness,
+            inlier_ratio: quality.inlier_ratio,
+            occluded_ratio: quality.occluded_ratio,
+            inlier_rmse_m: quality.inlier_rmse_m,
+            iterations,
+            step_translation_m: quality.step_translation_m,
+            step_rotation_rad: quality.step_rotation_rad,
+            state,
+            reason,
+        }
+    }
+}
+
 /// A pixel rectangle: columns `u0..u0 + width`, rows `v0..v0 + height`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PixelRect {
@@ -524,20 +553,15 @@ impl Tracker {
             return Ok(self.fail(sequence, base_from_camera, quality, iterations, reason));
         }
         self.accept(camera_from_segment, base_from_camera);
-        Ok(TrackUpdate {
+        Ok(TrackUpdate::from_quality(
             sequence,
             camera_from_segment,
-            base_from_segment: base_from_camera.map(|b| b * camera_from_segment),
-            fitness: quality.fitness,
-            inlier_ratio: quality.inlier_ratio,
-            occluded_ratio: quality.occluded_ratio,
-            inlier_rmse_m: quality.inlier_rmse_m,
+            base_from_camera,
+            quality,
             iterations,
-            step_translation_m,
-            step_rotation_rad,
-            state: TrackState::Tracking,
-            reason: None,
-        })
+            TrackState::Tracking,
+            None,
+        ))
     }
 
     /// Take a good frame's pose and learn the per-frame motion from it.
@@ -601,20 +625,15 @@ impl Tracker {
             (Some(last), Some(now)) => now.inverse() * last * self.camera_from_segment,
             _ => self.camera_from_segment,
         };
-        TrackUpdate {
+        TrackUpdate::from_quality(
             sequence,
             camera_from_segment,
-            base_from_segment: base_from_camera.map(|b| b * camera_from_segment),
-            fitness: quality.fitness,
-            inlier_ratio: quality.inlier_ratio,
-            occluded_ratio: quality.occluded_ratio,
-            inlier_rmse_m: quality.inlier_rmse_m,
+            base_from_camera,
+            quality,
             iterations,
-            step_translation_m: quality.step_translation_m,
-            step_rotation_rad: quality.step_rotation_rad,
             state,
-            reason: Some(reason),
-        }
+            Some(reason),
+        )
     }
 
     /// Motion from the last accepted pose: centroid displacement and rotation angle, in the

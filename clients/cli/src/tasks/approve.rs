@@ -9,7 +9,7 @@ use surrogate_proto::v1::{self as pb, JointKind, TaskPhase};
 use super::report::{angle_deg, distance_to_axis};
 use super::session::{Truth, last_event, pbv, v3};
 use super::view::{View, nearest_part_point};
-use super::{PLAN_SHARE, Supervisor, Task, TaskReport};
+use super::{Attempt, PLAN_SHARE, Supervisor, Task, TaskReport};
 
 /// The rough rectangle: the part's image box grown by this factor.
 const ROUGH_RECT_SCALE: f64 = 1.5;
@@ -56,14 +56,8 @@ impl Supervisor {
     /// The approve level: one rough rectangle; the robot proposes; the supervisor checks
     /// the segment, the joint type and the direction, corrects what is wrong, sets the
     /// goal and approves.
-    pub(super) async fn approve(
-        &mut self,
-        task: &Task,
-        truth: &Truth,
-        view: &View,
-        report: &mut TaskReport,
-    ) -> anyhow::Result<()> {
-        self.prepare_approved(task, truth, view, report).await?;
+    pub(super) async fn approve(&mut self, at: Attempt<'_>, report: &mut TaskReport) -> anyhow::Result<()> {
+        self.prepare_approved(at, report).await?;
         let s = self.act(Action::Execute(pb::Empty {}), true).await?;
         if !matches!(s.phase(), TaskPhase::Executing | TaskPhase::Succeeded) {
             bail!("execution did not start (phase {:?}): {}", s.phase(), last_event(&s));
@@ -74,11 +68,10 @@ impl Supervisor {
     /// The approve level up to the plan the supervisor would approve.
     pub(super) async fn prepare_approved(
         &mut self,
-        task: &Task,
-        truth: &Truth,
-        view: &View,
+        at: Attempt<'_>,
         report: &mut TaskReport,
     ) -> anyhow::Result<pb::WorldState> {
+        let Attempt { task, truth, view } = at;
         let rect = Self::rough_rect(view, &truth.target_labels, ROUGH_RECT_SCALE)?;
         let mut s = self
             .act(Action::Select(pb::SelectionStep { op: pb::SelectOp::Add as i32, rect: Some(rect), view: None }), true)
@@ -118,7 +111,7 @@ impl Supervisor {
             match s.hypotheses.iter().position(|h| h.affordance.as_ref().is_some_and(|a| kind_of(a) == want)) {
                 Some(i) => s = self.act(Action::ChooseHypothesis(i as u32), true).await?,
                 None => {
-                    let (a, _) = Self::hand_affordance(task, truth, view, report)?;
+                    let (a, _) = Self::hand_affordance(at, report)?;
                     report.reason = format!("no {want:?} model fitted ({}): axis set by hand", last_event(&s));
                     s = self.act(Action::SetAffordance(a), true).await?;
                 }

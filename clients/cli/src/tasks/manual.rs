@@ -7,9 +7,9 @@ use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, JointKind, TaskPhase};
 
 use super::report::{angle_deg, distance_to_axis};
-use super::session::{Truth, last_event, pbv, v3};
+use super::session::{last_event, pbv, v3};
 use super::view::{View, nearest_part_point, part_centre};
-use super::{PLAN_SHARE, Supervisor, Task, TaskReport};
+use super::{Attempt, PLAN_SHARE, Supervisor, TaskReport};
 
 /// Grasps the manual supervisor previews before he gives up.
 const MANUAL_MAX_GRASP_TRIES: usize = 30;
@@ -25,13 +25,8 @@ const FACE_BAND_M: f64 = 0.01;
 impl Supervisor {
     /// The manual level: the supervisor paints the part with small rectangles, sets the axis,
     /// grasp point and force by hand, picks a grasp and approves.
-    pub(super) async fn manual(
-        &mut self,
-        task: &Task,
-        truth: &Truth,
-        view: &View,
-        report: &mut TaskReport,
-    ) -> anyhow::Result<()> {
+    pub(super) async fn manual(&mut self, at: Attempt<'_>, report: &mut TaskReport) -> anyhow::Result<()> {
+        let Attempt { task, truth, view } = at;
         // He paints the face where the hand goes (all of the part without a preference).
         let face = task
             .grasp_hint_m
@@ -52,7 +47,7 @@ impl Supervisor {
         if s.phase() != TaskPhase::SegmentAccepted {
             bail!("segment not accepted: {}", last_event(&s));
         }
-        let (affordance, grasp) = Self::hand_affordance(task, truth, view, report)?;
+        let (affordance, grasp) = Self::hand_affordance(at, report)?;
         self.act(Action::SetAffordance(affordance), true).await?;
         let s = self.act(Action::PlanGrasps(pb::Empty {}), true).await?;
         if s.grasps.is_empty() {
@@ -95,11 +90,10 @@ impl Supervisor {
     /// part (the middle of its pixels, on the depth) and places the axis with the 3D handles,
     /// which we model as the true axis off by a hand's 2 degrees and 5 mm.
     pub(super) fn hand_affordance(
-        task: &Task,
-        truth: &Truth,
-        view: &View,
+        at: Attempt<'_>,
         report: &mut TaskReport,
     ) -> anyhow::Result<(pb::Affordance, Point3<f64>)> {
+        let Attempt { task, truth, view } = at;
         let grasp = match task.grasp_hint_m {
             Some(h) => nearest_part_point(view, &truth.target_labels, &Point3::from(h)),
             None => part_centre(view, &truth.target_labels),

@@ -26,6 +26,7 @@ use tonic::transport::Channel;
 
 use report::angle_deg;
 use session::{Truth, v3};
+use view::View;
 
 pub use catalogue::{TASKS, Task, select_tasks};
 pub use report::{TaskReport, print_table};
@@ -56,6 +57,15 @@ impl Mode {
             Mode::Teleop => "teleop",
         }
     }
+}
+
+/// What each level works from: the task, the simulator's truth the script checks against,
+/// and the image the supervisor sees; one value, as the levels pass all three along together.
+#[derive(Clone, Copy)]
+struct Attempt<'a> {
+    task: &'a Task,
+    truth: &'a Truth,
+    view: &'a View,
 }
 
 /// A task the supervisor has set going.
@@ -91,10 +101,11 @@ impl Supervisor {
         let view = self.view().await?;
         self.counted = 0;
         let started = Instant::now();
+        let at = Attempt { task, truth: &truth, view: &view };
         let prepared = match mode {
-            Mode::Approve => self.approve(task, &truth, &view, &mut report).await,
-            Mode::Manual => self.manual(task, &truth, &view, &mut report).await,
-            Mode::Teleop => match self.teleop(task, &truth, &view, &mut report).await {
+            Mode::Approve => self.approve(at, &mut report).await,
+            Mode::Manual => self.manual(at, &mut report).await,
+            Mode::Teleop => match self.teleop(at, &mut report).await {
                 Ok(jogging_s) => {
                     // Each jog ends before the next: the motion is done; judge it now.
                     report.commands = self.counted;

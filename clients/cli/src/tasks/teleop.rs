@@ -6,9 +6,8 @@ use anyhow::{Context as _, bail};
 use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, AutonomyLevel, TaskPhase};
 
-use super::session::{Truth, last_event};
-use super::view::View;
-use super::{PLAN_SHARE, Supervisor, Task, TaskReport};
+use super::session::last_event;
+use super::{Attempt, PLAN_SHARE, Supervisor, TaskReport};
 
 /// Teleoperation: the operator's intermediate targets are this far apart (largest joint
 /// change), free and holding the part; each command moves one joint at most
@@ -52,18 +51,12 @@ impl Supervisor {
     /// is the one the planner finds for the task as he knows it, the axis as the manual
     /// level's supervisor sets it, not the robot's fit (planned, not executed, and not
     /// counted). Returns the wall time spent jogging, seconds.
-    pub(super) async fn teleop(
-        &mut self,
-        task: &Task,
-        truth: &Truth,
-        view: &View,
-        report: &mut TaskReport,
-    ) -> anyhow::Result<f64> {
+    pub(super) async fn teleop(&mut self, at: Attempt<'_>, report: &mut TaskReport) -> anyhow::Result<f64> {
         self.act(Action::SetAutonomy(AutonomyLevel::Approve as i32), false).await?;
-        self.prepare_approved(task, truth, view, report).await?;
+        self.prepare_approved(at, report).await?;
         // A path about the fitted axis (8 mm off on the valve) would hold the operator to
         // the robot's error: the wheel turned 0.875 of its goal along one.
-        let (affordance, _) = Self::hand_affordance(task, truth, view, report)?;
+        let (affordance, _) = Self::hand_affordance(at, report)?;
         let s = self.act(Action::SetAffordance(affordance), false).await?;
         let reach = s.plan.as_ref().map_or(0.0, |p| p.reachable_fraction);
         if s.phase() != TaskPhase::Previewed || reach < PLAN_SHARE {

@@ -485,6 +485,29 @@ pub fn decode_intrinsics(info: &CameraInfo, name: &str) -> Result<Intrinsics> {
     Ok(k)
 }
 
+/// An `Image` of `width` x `height` pixels of `bytes_per_pixel` each, rows packed
+/// (`step = width * bytes_per_pixel`), little-endian, in `encoding` (`16UC1`, `rgb8`, ...).
+pub fn encode_image(
+    frame_id: &str,
+    timestamp: Option<prost_types::Timestamp>,
+    width: u32,
+    height: u32,
+    encoding: &str,
+    bytes_per_pixel: u32,
+    data: Vec<u8>,
+) -> Image {
+    Image {
+        timestamp,
+        frame_id: frame_id.into(),
+        height,
+        width,
+        encoding: encoding.into(),
+        is_bigendian: false,
+        step: width * bytes_per_pixel,
+        data: Bytes::from(data),
+    }
+}
+
 /// `CameraInfo` of an ideal pinhole (no distortion, identity R).
 pub fn encode_intrinsics(k: &Intrinsics, frame_id: &str) -> CameraInfo {
     CameraInfo {

@@ -36,3 +36,11 @@ pub const SIMULATOR_SERVICE_NAME: &str = "surrogate.v1.SimulatorService";
 
 /// Full name of the planner service.
 pub const PLANNER_SERVICE_NAME: &str = "surrogate.v1.PlannerService";
+
+/// gRPC reflection over this API and the health service, as both our servers offer it
+/// (`build_v1()` and `build_v1alpha()` give the two protocol versions clients use).
+pub fn reflection_builder() -> tonic_reflection::server::Builder<'static> {
+    tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+}

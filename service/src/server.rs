@@ -178,13 +178,9 @@ pub async fn serve_with_listener(
     health_reporter.set_serving::<SessionServiceServer<SessionApi>>().await;
     health_reporter.set_service_status("", ServingStatus::Serving).await;
 
-    let reflection = || {
-        tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(surrogate_proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-    };
-    let reflection_v1 = reflection().build_v1().context("building reflection v1")?;
-    let reflection_v1alpha = reflection().build_v1alpha().context("building reflection v1alpha")?;
+    let reflection_v1 = surrogate_proto::reflection_builder().build_v1().context("building reflection v1")?;
+    let reflection_v1alpha =
+        surrogate_proto::reflection_builder().build_v1alpha().context("building reflection v1alpha")?;
 
     // gRPC-web wraps each gRPC service, not the server: a server-wide layer answers every
     // plain HTTP/1.1 request (the GUI's page) with 400.

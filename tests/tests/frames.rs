@@ -9,8 +9,8 @@ use bytes::Bytes;
 use surrogate_compute::{BackendChoice, Intrinsics};
 use surrogate_proto::convert;
 use surrogate_proto::v1::{
-    FrameContent, FrameView, GetFrameRequest, GetFrameSourceRequest, Image, PushFramesRequest, RgbdFrame,
-    StreamFramesRequest, StreamFramesResponse, frame_view,
+    FrameContent, FrameView, GetFrameRequest, GetFrameSourceRequest, PushFramesRequest, RgbdFrame, StreamFramesRequest,
+    StreamFramesResponse, frame_view,
 };
 use surrogate_service::server::ServerConfig;
 use surrogate_service::sources::SourceConfig;
@@ -36,15 +36,8 @@ fn frame(width: u32, height: u32, sequence: u64) -> RgbdFrame {
         })
         .collect();
     let rgb: Vec<u8> = (0..n).flat_map(|i| [(i % 251) as u8, (sequence % 256) as u8, (i / 7 % 256) as u8]).collect();
-    let image = |encoding: &str, bpp: u32, data: Vec<u8>| Image {
-        timestamp: None,
-        frame_id: "camera".into(),
-        height,
-        width,
-        encoding: encoding.into(),
-        is_bigendian: false,
-        step: width * bpp,
-        data: Bytes::from(data),
+    let image = |encoding: &str, bpp: u32, data: Vec<u8>| {
+        convert::encode_image("camera", None, width, height, encoding, bpp, data)
     };
     RgbdFrame {
         sequence,

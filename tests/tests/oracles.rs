@@ -34,23 +34,13 @@ async fn voxel_bun0_gives_103(s: &TestServer) -> anyhow::Result<()> {
 /// 0.05 m, translation epsilon 1e-4 m; transform within 1e-3 (entry (0,1)
 /// 1e-2 as PCL allows).
 async fn icp_bun0_to_bun4_matches_pcl(s: &TestServer) -> anyhow::Result<()> {
-    let expected = [
-        [0.8806, 0.03648, -0.4724, 0.03453],
-        [-0.02354, 0.9992, 0.03326, -0.001519],
-        [0.4732, -0.01817, 0.8808, 0.04116],
-    ];
+    let expected = surrogate_cli::oracles::BUN0_TO_BUN4_PCL;
     let r = s
         .client()
-        .register_clouds(request(RegisterCloudsRequest {
-            source: Some(cloud_msg("bun0.pcd")?),
-            target: Some(cloud_msg("bun4.pcd")?),
-            method: IcpMethod::PointToPoint as i32,
-            association: IcpAssociation::NearestNeighbor as i32,
-            max_iterations: 50,
-            max_correspondence_distance_m: 0.05,
-            translation_epsilon_m: 1e-4,
-            ..Default::default()
-        }))
+        .register_clouds(request(surrogate_cli::oracles::bun0_to_bun4_request(
+            cloud_msg("bun0.pcd")?,
+            cloud_msg("bun4.pcd")?,
+        )))
         .await?
         .into_inner();
     assert_eq!(r.target_from_source_matrix.len(), 16);
@@ -173,21 +163,11 @@ async fn stride_keeps_grid(s: &TestServer) -> anyhow::Result<()> {
 /// motion within 2 mm / 0.2 deg. The scene's grid fits the Kinect default
 /// intrinsics exactly (the CLI's selfcheck fits them from the cloud).
 async fn milk_projective_point_to_plane(s: &TestServer) -> anyhow::Result<()> {
-    use nalgebra::{Isometry3, Point3 as NPoint3, Translation3, UnitQuaternion, Vector3};
+    use surrogate_cli::oracles;
     let milk = load_cloud("milk.pcd")?;
     let scene = load_cloud("milk_cartoon_all_small_clorox.pcd")?;
-    let moved_from_model = Isometry3::from_parts(
-        Translation3::new(0.03, 0.0, 0.0),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 10f64.to_radians()),
-    );
-    let moved: Vec<_> = milk
-        .points
-        .iter()
-        .map(|p| {
-            let q = moved_from_model * NPoint3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            [q.x as f32, q.y as f32, q.z as f32]
-        })
-        .collect();
+    let moved_from_model = oracles::milk_moved_from_model();
+    let moved = oracles::moved(&milk.points, &moved_from_model);
     let r = s
         .client()
         .register_clouds(request(RegisterCloudsRequest {

@@ -1,7 +1,9 @@
 //! The command-line client's reusable part: the scripted supervisor that runs the busy-box
-//! tasks through the session service (also driven by the end-to-end tests), and the
-//! after-action review of a session journal.
+//! tasks through the session service (also driven by the end-to-end tests), the
+//! after-action review of a session journal, and the registration oracle the self-check
+//! shares with the tests.
 
+pub mod oracles;
 pub mod review;
 pub mod tasks;
 

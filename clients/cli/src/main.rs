@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use surrogate_compute::{CloudPoint, Intrinsics};
 use surrogate_proto::convert;
 use surrogate_proto::v1::downsample_request::Method;
@@ -35,7 +35,7 @@ use tonic_health::pb::health_client::HealthClient;
 
 mod frames;
 
-use surrogate_cli::tasks;
+use surrogate_cli::{oracles, tasks};
 
 pub(crate) use surrogate_cli::MAX_MESSAGE_BYTES;
 
@@ -403,24 +403,11 @@ async fn check_icp_bunny(
     table: &mut Table,
 ) {
     let name = "RegisterClouds bun0->bun4 p2p NN";
-    let want = [
-        [0.8806, 0.03648, -0.4724, 0.03453],
-        [-0.02354, 0.9992, 0.03326, -0.001519],
-        [0.4732, -0.01817, 0.8808, 0.04116],
-    ];
+    let want = oracles::BUN0_TO_BUN4_PCL;
     let expected = "PCL transform, max |diff| <= 1e-3".to_string();
     let t = Instant::now();
     let r = async {
-        let req = RegisterCloudsRequest {
-            source: Some(clouds.msg("bun0.pcd")?),
-            target: Some(clouds.msg("bun4.pcd")?),
-            method: IcpMethod::PointToPoint as i32,
-            association: IcpAssociation::NearestNeighbor as i32,
-            max_iterations: 50,
-            max_correspondence_distance_m: 0.05,
-            translation_epsilon_m: 1e-4,
-            ..Default::default()
-        };
+        let req = oracles::bun0_to_bun4_request(clouds.msg("bun0.pcd")?, clouds.msg("bun4.pcd")?);
         anyhow::Ok(c.register_clouds(with_deadline(req, deadline)).await?.into_inner())
     }
     .await;
@@ -544,18 +531,8 @@ async fn check_milk(c: &mut PerceptionServiceClient<Channel>, clouds: &Clouds, d
         let milk = clouds.load("milk.pcd")?;
         let scene = clouds.load("milk_cartoon_all_small_clorox.pcd")?;
         let k = estimate_intrinsics(&scene)?;
-        let moved_from_model = Isometry3::from_parts(
-            Translation3::new(0.03, 0.0, 0.0),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 10f64.to_radians()),
-        );
-        let moved: Vec<CloudPoint> = milk
-            .points
-            .iter()
-            .map(|p| {
-                let q = moved_from_model * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                [q.x as f32, q.y as f32, q.z as f32]
-            })
-            .collect();
+        let moved_from_model = oracles::milk_moved_from_model();
+        let moved = oracles::moved(&milk.points, &moved_from_model);
         let source = convert::encode_unorganized(&moved, "camera", None);
         let target = convert::encode_points(scene.width, scene.height, &scene.points, "camera", None);
         anyhow::Ok((k, moved_from_model.inverse(), source, target))

@@ -64,13 +64,9 @@ pub async fn serve_with_listener(
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<PlannerServiceServer<PlannerApi>>().await;
     health_reporter.set_service_status("", ServingStatus::Serving).await;
-    let reflection = || {
-        tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(surrogate_proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-    };
-    let reflection_v1 = reflection().build_v1().context("building reflection v1")?;
-    let reflection_v1alpha = reflection().build_v1alpha().context("building reflection v1alpha")?;
+    let reflection_v1 = surrogate_proto::reflection_builder().build_v1().context("building reflection v1")?;
+    let reflection_v1alpha =
+        surrogate_proto::reflection_builder().build_v1alpha().context("building reflection v1alpha")?;
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
     // No server-wide timeout: it would cut Execute and StreamJointStates streams.
     Server::builder()

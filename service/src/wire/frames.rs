@@ -181,16 +181,7 @@ pub fn encode_depth(frame: &Frame, depth: &surrogate_compute::DepthImage, depth_
 }
 
 fn encode_image(frame: &Frame, width: u32, height: u32, encoding: &str, bpp: u32, data: Vec<u8>) -> Image {
-    Image {
-        timestamp: Some(frame.timestamp),
-        frame_id: CAMERA_FRAME_ID.into(),
-        height,
-        width,
-        encoding: encoding.into(),
-        is_bigendian: false,
-        step: width * bpp,
-        data: Bytes::from(data),
-    }
+    convert::encode_image(CAMERA_FRAME_ID, Some(frame.timestamp), width, height, encoding, bpp, data)
 }
 
 /// The frame's header fields (id, time, source, pose, truth if asked).

@@ -27,8 +27,8 @@ fn bench<T>(g: &mut BenchmarkGroup<'_, WallTime>, name: &str, mut f: impl FnMut(
 
 fn group(c: &mut Criterion, label: &str, engine: &Engine, inputs: &Inputs, p: &BenchParams) {
     let mut g = c.benchmark_group(label);
-    // 300k-point kernels take tens of ms on 2 cores: few samples keep the
-    // whole run to minutes.
+    // The 300k-point kernels are slow on a small machine: few samples keep
+    // the whole run to minutes.
     g.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
     let k = inputs.intrinsics;
     bench(&mut g, "unproject_640x480", || engine.unproject(&inputs.depth, &k));

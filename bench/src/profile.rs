@@ -79,8 +79,8 @@ struct Acc {
 }
 
 /// Prototype on top of the kernel's per-chunk hashing: points of a scan come
-/// in pixel order, so consecutive points mostly share a voxel (2.5-9x fewer
-/// voxel changes than points on these inputs). Look the voxel up only when
+/// in pixel order, so consecutive points mostly share a voxel (the breakdown
+/// reports how often they change). Look the voxel up only when
 /// it changes and add the point into the cached accumulator; same chunks,
 /// same per-voxel summation order, same merge order, so the output matches
 /// the kernel bit for bit.

@@ -55,7 +55,7 @@ impl Engine {
             BackendChoice::Gpu => Some(Arc::new(GpuBackend::new()?)),
             BackendChoice::Auto => match GpuBackend::new() {
                 // A software rasteriser (lavapipe) is a correct GPU backend but
-                // 10-100x slower than the CPU backend: `auto` means "fastest",
+                // much slower than the CPU backend: `auto` means "fastest",
                 // so it takes the CPU; `--backend gpu` still runs on it.
                 Ok(g) if g.is_software() => {
                     let reason = format!("only a software adapter ({}) was found", g.info().adapter_name);

@@ -28,9 +28,9 @@ impl Default for RansacParams {
 /// Upper bound on hypotheses per call: keeps one request's work bounded.
 pub const MAX_HYPOTHESES: u32 = 100_000;
 
-/// Upper bound on point-hypothesis tests per call (about 10 s on the CPU
-/// backend of a 2-core machine): a kernel cannot be cancelled once started,
-/// so absurd requests are refused up front.
+/// Upper bound on point-hypothesis tests per call (seconds of work on the
+/// CPU backend): a kernel cannot be cancelled once started, so absurd
+/// requests are refused up front.
 pub const MAX_SCORING_WORK: u64 = 20_000_000_000;
 
 fn validate_work(hypotheses: u32, points: usize) -> Result<()> {

@@ -26,7 +26,7 @@ pub fn voxel_of(p: &CloudPoint, inv_leaf: f32) -> [i32; 3] {
 }
 
 /// `x.floor() as i32` without a libm call: baseline x86-64 has no SSE4.1
-/// `roundss`, and the call made voxel keys cost more than the hashing.
+/// `roundss`, and the call would cost more than the hashing that follows.
 /// Exact for |x| < 2^31, which validated inputs guarantee (coordinates
 /// <= 1e4 m, leaf >= 1e-4 m).
 #[inline]

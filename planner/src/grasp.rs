@@ -164,8 +164,8 @@ const ISOLATED_MIN_M: f64 = 0.01;
 /// farther than [`ISOLATED_SPACING_FACTOR`] times the median such distance, and farther than
 /// [`ISOLATED_MIN_M`]. Extents (the part's box, the footprint, the slides) are taken from
 /// the extreme points, so one depth pixel of the face behind a drawer's handle that noise
-/// lifted 5 mm into the handle's region grew the handle's box by a centimetre and rejected
-/// every grasp across the bar (only edge grasps were left, none of which the arm reaches).
+/// lifts into the handle's region would grow the handle's box and reject every grasp across
+/// the bar, leaving only edge grasps.
 fn without_isolated_points(pts: Vec<Point3<f64>>) -> Vec<Point3<f64>> {
     if pts.len() <= 2 * ISOLATED_NEIGHBOURS {
         return pts;

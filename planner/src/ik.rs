@@ -29,7 +29,7 @@ pub struct IkOptions {
     pub budget: Option<Duration>,
     /// Most attempts (seed + restarts).
     pub max_attempts: usize,
-    /// Iterations per attempt. Short by default: a converging attempt needs about ten, and a
+    /// Iterations per attempt. Short by default: a converging attempt needs only a few, and a
     /// stalled one (pinned at a limit, in a local minimum) is better restarted than iterated.
     pub max_iterations: usize,
     /// Seed of the restart generator.

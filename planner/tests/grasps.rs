@@ -369,11 +369,11 @@ fn a_stretch_of_a_wheel_rim_is_grasped_along_the_wheel_axis() {
     assert_eq!(with_face, 10, "grasps along the wheel's axis in {with_face} of 10 draws");
 }
 
-/// The handle region the session sent for the simulated drawer in a run whose pick failed (see
+/// A handle region as the session sends it for the simulated drawer (recorded, see
 /// tests/data/README.md): bar, posts and one pixel of the drawer's face that depth noise lifted
-/// into the region, 1.8 cm from every other point. That pixel grew the part's box over the
-/// bar and cost it every grasp across the bar; the grasps must be those of the region without
-/// it.
+/// into the region, 1.8 cm from every other point. Kept, that pixel would grow the part's box
+/// over the bar and cost it every grasp across the bar; the grasps must be those of the region
+/// without it.
 #[test]
 fn a_lone_noise_point_does_not_cost_a_handle_its_grasps_across_the_bar() {
     let text =

@@ -108,7 +108,7 @@ fn seeded_plans_to_pregrasps_are_collision_free_and_within_limits() {
 }
 
 /// Rounded corners (the default) against the same paths left sharp: never slower, and
-/// faster over the pre-grasp plans, because the arm no longer stops at each corner. (The
+/// faster over the pre-grasp plans, because the arm does not stop at each corner. (The
 /// test above checks the rounded paths for contact.)
 #[test]
 fn rounded_corners_make_the_same_plans_faster() {

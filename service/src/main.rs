@@ -16,9 +16,9 @@ use surrogate_service::sources::replay::ReplayConfig;
 use surrogate_service::sources::sim::SimConfig;
 use surrogate_sim::{NoiseModel, Script};
 
-// glibc's malloc gave the large per-call buffers (a frame's normals, the segmentation's
-// per-pixel scratch) back to the kernel and faulted them in again on the next call: a fifth
-// of the segmentation benchmark's CPU on the 2-core machine. jemalloc keeps them.
+// jemalloc keeps the large per-call buffers (a frame's normals, the segmentation's per-pixel
+// scratch) for the next call, where glibc's malloc gives them back to the kernel and faults
+// them in again.
 #[cfg(not(target_env = "msvc"))]
 #[global_allocator]
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;

@@ -378,7 +378,8 @@ impl Renderer {
         let color_noise = noise.color_sigma > 0.0;
         let fb_per_step = if noise.disparity_step_px > 0.0 { fb / noise.disparity_step_px } else { 0.0 };
         // Colour noise: Irwin-Hall sum of four 16-bit uniforms per channel, scaled to unit
-        // variance: Gaussian to within 0.3 in kurtosis at a third of a ziggurat draw's cost.
+        // variance: Gaussian to within 0.3 in kurtosis, from one 64-bit draw and no table
+        // lookups, cheaper than a ziggurat draw.
         let ih_scale = noise.color_sigma / (4.0 * (65536.0f64 * 65536.0 - 1.0) / 12.0).sqrt();
         let ih_mean = 4.0 * 32767.5;
         let grazing_on = noise.grazing_start_rad < std::f64::consts::FRAC_PI_2;
@@ -535,7 +536,7 @@ fn projector_shadow_scan(true_z: &[f32], shadowed: &mut [u8], fb: f64) {
 }
 
 /// Rounds to the nearest 8-bit level, saturating (and NaN to 0). Avoids `f64::round`, a libm
-/// call on baseline x86-64 that cost an eighth of a frame.
+/// call on baseline x86-64, in a loop that runs for every colour channel of every pixel.
 #[inline(always)]
 fn to_u8(x: f64) -> u8 {
     (x + 0.5) as u8

@@ -191,7 +191,7 @@ async fn select_suggest_fit_and_track_on_the_busy_box() -> anyhow::Result<()> {
     assert_eq!(joint.class(), JointClass::Revolute);
     assert!(joint.supervisor_axis_error_rad.to_degrees() < 5.0);
     // The axis line too: estimated from the pose at the segment's centroid, not at the first
-    // camera's origin a metre away (10 mm off that way, 4 mm now).
+    // camera's origin a metre away, where rotation noise becomes position noise.
     assert!(joint.supervisor_axis_distance_m < 0.008, "axis {:.1} mm off", joint.supervisor_axis_distance_m * 1e3);
     server.stop().await
 }

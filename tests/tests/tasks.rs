@@ -49,7 +49,7 @@ async fn every_task_succeeds_at_the_approve_and_manual_levels() {
             reports.push(r);
             sup.reset(task.mechanism, start).await.unwrap();
             // Each run starts from the arm's rest configuration (the teleoperated baseline
-            // after the last starts where the arm is: from the tuck it takes twice the steps).
+            // after the last starts where the arm is: from the tuck it would take more steps).
             if !(mode == Mode::Manual && task.key == TASKS[TASKS.len() - 1].key) {
                 let stowed = sup.stow_arm().await.unwrap();
                 assert!(stowed.starts_with("arm stowed"), "{stowed}");

@@ -75,8 +75,8 @@ export class SceneView {
     const loop = (now: number) => {
       requestAnimationFrame(loop);
       for (const f of this.onFrame) f(now);
-      // Only when something changed, and at most 20 renders a second. Software WebGL draws
-      // a point in microseconds, so there it renders at 2.5 a second (8 while the view is
+      // Only when something changed, and at most 20 renders a second. Software WebGL pays
+      // for every point on the CPU, so there it renders at 2.5 a second (8 while the view is
       // moved), leaving the CPU to the robot's side on the same machine.
       const minMs = this.software ? (this.interacting ? 120 : 400) : 48;
       if ((this.dirty || this.continuous > 0) && now - lastRender >= minMs) {

@@ -15,8 +15,8 @@ use crate::ransac;
 use crate::types::{Circle3, Cloud, CloudPoint, DepthImage, EdgeMask, EdgePoint, Intrinsics, is_finite};
 use crate::voxel;
 
-/// The k-d tree for nearest-neighbour ICP. Small leaves: a query then scans
-/// fewer points; leaf scans were most of the ICP time with kiddo's default 32.
+/// The k-d tree for nearest-neighbour ICP. Leaves smaller than kiddo's default of
+/// 32: a query then scans fewer points, and the queries are most of the ICP time.
 type NnTree = ImmutableKdTree<f32, u32, 3, BUCKET>;
 const BUCKET: usize = 16;
 

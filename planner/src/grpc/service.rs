@@ -25,11 +25,11 @@ use crate::trajectory::{Limits, Trajectory};
 
 /// Most plans kept for Execute (oldest dropped first). One task's preparation stores a
 /// plan per grasp candidate's approach and per motion preview (re-planned slower when the
-/// tool would move too fast), and executes the approach it stored first: at 64, a task
-/// started afresh had its approach (plan 60) dropped before Execute. A plan without its
-/// world is a timed path: kilobytes, against the megabytes of a world.
+/// tool would move too fast), and executes the approach it stored first, so the store holds
+/// a whole task's plans with room to spare. A plan without its world is a timed path:
+/// kilobytes, against the megabytes of a world.
 const MAX_PLANS: usize = 512;
-/// The newest plans that keep the collision world they were made in (about 10 MB each,
+/// The newest plans that keep the collision world they were made in (megabytes each,
 /// shared by the plans of one scene); older ones are previewed in the current world.
 const MAX_PLAN_WORLDS: usize = 8;
 /// How long a jog that holds a mechanism waits for the mechanism to take its last value.
@@ -388,7 +388,7 @@ impl PlannerApi {
             };
             if let Some(answer) = answer {
                 // The next jog starts from the held part's value, so it must have arrived: a
-                // tail lost at each step added up to an eighth of a lever's push over about 30 steps.
+                // tail lost at each step would add up over a push of many steps.
                 if holding && !self.shared.executor.mechanism_delivered(MECHANISM_DELIVERY_TIMEOUT).await {
                     tracing::warn!(
                         timeout_s = MECHANISM_DELIVERY_TIMEOUT.as_secs_f64(),
@@ -442,24 +442,23 @@ fn mechanism_hold(m: &pb::HeldMechanism, motion: Option<&AffordanceMotion>) -> R
     Ok(MechanismHold { name: m.name.clone(), joint, initial_value: m.initial_value, lower: m.lower, upper: m.upper })
 }
 
-/// Random restarts of the collision-aware IK of a planned goal (about 0.2 s for a miss in
-/// release builds).
+/// Random restarts of the collision-aware IK of a planned goal: many, since at the edge of
+/// the reach a clear solution is rare; a goal without one costs all of them.
 const PLAN_IK_ATTEMPTS: usize = 1500;
 
 /// Pre-grasp configurations whose straight approach is tried: past a blocked approach
 /// another arm configuration for the same pre-grasp pose often gets through (elbow up instead
-/// of down), but each try costs about a millisecond.
+/// of down), but each try costs another solve and a checked approach.
 const APPROACH_TRIES: usize = 30;
 
 /// Whether the arm can take the pre-grasp clear of the scene and move straight in to the
-/// grasp (reachable poses solve in well under a millisecond, so the bound mostly limits the
+/// grasp (reachable poses solve within a few restarts, so the bound mostly limits the
 /// misses). What is left to planning is the free motion to the pre-grasp. A candidate whose
 /// pre-grasp is boxed in, or whose approach runs the arm into the scene, is not offered: its
 /// plan would fail however often it is asked for. `Err` says why not.
 ///
-/// The search is a plan's, as many restarts and approach tries: with a tenth of the restarts
-/// the valve, at the edge of the reach, kept 5 of 33 candidates, none of whose turns reached
-/// its goal, while plans found clear pre-grasps for others (a miss costs about 35 ms).
+/// The search is a plan's, as many restarts and approach tries: a cheaper check would drop
+/// candidates at the edge of the reach (the valve's) for which a plan finds a clear pre-grasp.
 fn reachable(planner: &mut Planner, index: usize, grasp: &Grasp, start: &[f64]) -> std::result::Result<(), String> {
     // Bounded by attempts, not time: the same answer on a loaded machine.
     let options = IkOptions {

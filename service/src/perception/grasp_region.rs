@@ -67,10 +67,10 @@ fn spread(points: &[NPoint3<f64>]) -> (NVector3<f64>, nalgebra::SymmetricEigen<f
 }
 
 /// A segment is a face, that a handle can stand out of, when its spread along its normal is
-/// at most this share of its spread along its second axis (variances). The busy box's faces
-/// measure 0.0008-0.08; the tiles the manual supervisor paints over a valve's rim 0.53-0.68:
-/// two directions fit those about equally well, and the least one turned by 150 degrees from
-/// one frame to the next (1 run in 12), leaving no grasp that turned the wheel.
+/// at most this share of its spread along its second axis (variances). Flat faces lie far
+/// below it and the tiles a manual supervisor paints over a valve's rim far above: two
+/// directions fit those about equally well, so their least spread can swing from one frame
+/// to the next and is no normal to grasp along.
 const FACE_FLATNESS_MAX: f64 = 0.25;
 
 /// The variances along the principal axes, least first.
@@ -81,8 +81,8 @@ fn sorted_variances(eig: &nalgebra::SymmetricEigen<f64, nalgebra::U3>) -> [f64; 
 }
 
 /// For a segment that is no face, the surface the hand meets at a revolute part's grasp point:
-/// the rim's outside, away from the axis (the direction the least spread gave in the runs
-/// that worked). None when the point is on the axis or the joint is not revolute.
+/// the rim's outside, away from the axis (the direction a rim's least spread points along
+/// where it is well defined). None when the point is on the axis or the joint is not revolute.
 fn radial_normal(t: &GraspTarget) -> Option<NVector3<f64>> {
     let (axis_point, axis_direction) = t.revolute_axis?;
     let axis = axis_direction.try_normalize(1e-9)?;

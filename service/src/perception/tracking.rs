@@ -152,8 +152,8 @@ impl PerceptionApi {
                 let Some(mut t) = tracker.take() else { return };
                 let time_s = frame.timestamp.seconds as f64 + frame.timestamp.nanos as f64 * 1e-9;
                 let mut poses = std::mem::take(&mut samples);
-                // The estimate too runs off the async workers: over a long track it takes
-                // several milliseconds a frame.
+                // The estimate too runs off the async workers: over a long track it is CPU work
+                // of its own every frame.
                 let result = api
                     .blocking(move |engine| {
                         let cloud = engine.unproject(&depth, &intrinsics)?;

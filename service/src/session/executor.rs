@@ -65,8 +65,8 @@ impl Robot {
         let tracking = self.track_while_moving();
         let moved = self.run_stage("motion", motion, done_s, total_s).await;
         if moved.is_ok() && tracking.is_some() {
-            // The hand still holds the part at its end pose: a few more frames of it there (a
-            // 0.5 s lift at 15 Hz is only 7 frames, and the track had 3-7 poses without these).
+            // The hand still holds the part at its end pose: a few more frames of it there, so
+            // that a short motion still leaves the joint estimate enough poses.
             tokio::time::sleep(TRACK_AFTER_MOTION).await;
         }
         let estimate = match tracking {

@@ -59,8 +59,9 @@ pub struct SessionApi {
     /// [`Command::acts_at_once`]).
     /// Each step reads the world model, works (a fit, grasps, a plan: seconds) and writes what
     /// it found; two commands' steps interleaved would each act on what the other is replacing
-    /// (a GUI's rectangle still under way when the level went to approve: both ran the robot's
-    /// steps, and a pick arrived after the preview). Fair: commands queue in arrival order.
+    /// (a GUI's rectangle still under way when the level goes to approve: both would run the
+    /// robot's steps, and a pick could arrive after the preview). Fair: commands queue in
+    /// arrival order.
     work: Arc<tokio::sync::Mutex<()>>,
 }
 

@@ -41,8 +41,8 @@ const GRASP_DISTANCE_PENALTY_PER_M: f64 = 4.0;
 const PLANNING_TIME_S: f64 = 4.0;
 const APPROACH_VELOCITY_SCALE: f64 = 1.0;
 const MOTION_VELOCITY_SCALE: f64 = 0.5;
-/// The motion with the part moves the tool at most this fast on average: about 3 mm a frame
-/// at 15 Hz, which the tracker follows (it loses a part moving 20 mm a frame).
+/// The motion with the part moves the tool at most this fast on average: slow enough for
+/// the tracker to follow the part from frame to frame (docs/tasks.md).
 const MAX_MOTION_TOOL_SPEED_M_PER_S: f64 = 0.05;
 /// After the motion the gripper opens and backs off this far along its approach axis.
 const RETREAT_M: f64 = 0.10;
@@ -190,8 +190,8 @@ impl Robot {
             seed: 1 + index as u64,
             planning_time_s: PLANNING_TIME_S,
             velocity_scale: APPROACH_VELOCITY_SCALE,
-            // A feasible approach connects in a few hundred extensions; a candidate whose
-            // pre-grasp is boxed in would spend the whole default search (about 4 s) failing.
+            // A feasible approach connects well within this bound; a candidate whose pre-grasp
+            // is boxed in would otherwise spend the whole planning time failing.
             max_iterations: APPROACH_RRT_ITERATIONS,
         };
         robot.planner().plan(req).await
@@ -235,8 +235,8 @@ impl Robot {
         for &(i, _) in order.iter().take(MAX_GRASP_TRIES) {
             // Past the best few, candidates rarely beat a plan that reaches nearly all of the
             // goal: when several in a row have not, the robot takes it (each try plans an
-            // approach, up to half a second). Short of that it goes on looking: a lever's
-            // candidates reached 38-53% of 45 degrees, in no order of their quality.
+            // approach). Short of that it goes on looking: how far a candidate's motion gets
+            // does not follow its grasp quality.
             if best.as_ref().is_some_and(|b| b.2 >= NEARLY_ALL_OF_THE_GOAL) && without_gain >= GRASP_TRIES_WITHOUT_GAIN
             {
                 break;
@@ -322,8 +322,8 @@ impl Robot {
         };
         let mut r = robot.planner().preview(req.clone()).await?;
         // Slow enough for the tracker to follow the part (the joint from the motion is the
-        // robot's check on the axis): the joint-space scale gave a lift of 8 cm in 0.5 s,
-        // 20 mm a frame at its peak at 15 Hz, and the track was lost or had 4 poses.
+        // robot's check on the axis): the joint-space velocity scale alone can move the tool
+        // too far between frames, so a preview whose tool is too fast is planned again, slower.
         for _ in 0..2 {
             let speed = r.mean_tool_speed_m_per_s();
             if !speed.is_finite() || speed <= 1.1 * MAX_MOTION_TOOL_SPEED_M_PER_S {

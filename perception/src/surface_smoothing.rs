@@ -4,8 +4,8 @@
 //! its noise there (1.4 mm). An oblique flat face therefore comes back as a staircase of
 //! terraces along its depth gradient, and the terraces move across the face as the part
 //! moves. Point-to-plane ICP between two staircases has its minimum where their terraces
-//! line up, not where the faces do: tracked on its top face, a box lifted 3 mm a frame slid
-//! 10 mm sideways over 30 mm of lift, and its prismatic axis came out 5-8 degrees off.
+//! line up, not where the faces do: a face tracked as it moves slides sideways with the
+//! terraces, and the joint axis estimated from its poses tilts.
 //!
 //! Each point whose neighbourhood is flat is moved along its normal onto the plane through
 //! its neighbourhood's mean (the first-order moving-least-squares projection). The move is

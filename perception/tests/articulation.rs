@@ -448,8 +448,8 @@ fn centroid_trace_fallback_long_arc_line_and_static() {
 
 /// Long rests around a short motion: the supervisor watches the part before the robot moves
 /// it, and the tracker goes on after the hand stops. The rest must not hide the motion
-/// (each pose's own configuration used to cost the moving models ln n in the BIC, so 90
-/// poses at rest made a lift of a few frames cheaper as outliers of "rigid").
+/// (were each pose's own configuration to cost the moving models ln n in the BIC, 90 poses
+/// at rest would make a lift of a few frames cheaper as outliers of "rigid").
 #[test]
 fn rests_before_and_after_a_short_motion_do_not_hide_it() {
     let quiet = PoseNoise { rotation_sigma_rad: 0.0, translation_sigma_m: 0.0 };

@@ -724,8 +724,7 @@ fn no_model_is_explicit() {
 }
 
 /// A segment seen nearly edge-on gets no model, not hypotheses built on a plane, extent and
-/// boundary the sensor hardly saw (on the busy box: flaps at 78-89 deg were fitted 90 deg off
-/// or not at all).
+/// boundary the sensor hardly saw (an axis fitted to those would be a guess).
 #[test]
 fn a_segment_seen_edge_on_gets_no_model() {
     let spec = face_on_rim(TAU);
@@ -1005,8 +1004,8 @@ fn best_hinge_direction(result: &ModelFitResult) -> Vector3<f64> {
 }
 
 /// A lid's outline walked round as one chain is straight on each side: its sides are found
-/// as lines (before chains were cut at corners, the chain was neither a circle nor a line,
-/// and a lid outlined this way got no model).
+/// as lines (uncut at its corners, the chain is neither a circle nor a line, and the lid
+/// would get no model).
 #[test]
 fn a_lid_outline_walked_as_one_chain_gives_its_sides() {
     let (_, level_x, level_forward) = pitched_camera_up();
@@ -1052,8 +1051,8 @@ fn a_lid_tilted_from_level_is_hinged_along_its_level_line() {
 }
 
 /// A part seen edge-on is a strip of points along its near edge: a plane through the camera
-/// fits them as well as their own, whose normal the noise across the strip decides (60
-/// degrees off on one busy-box lid, taken for a lever bar). No model.
+/// fits them as well as their own, whose normal the noise across the strip decides (so the
+/// strip may pass for a lever bar). No model.
 #[test]
 fn a_sliver_seen_edge_on_gets_no_model() {
     let camera = PinholeCamera::default();

@@ -249,8 +249,8 @@ fn rim_visible_deg(frame: &surrogate_sim::RenderedFrame, scene: &Scene, m: &surr
 #[test]
 fn wheels_and_hinges_from_edges_cpu() {
     let fig = run(cpu(), &(0..24).collect::<Vec<_>>());
-    // One at the time of writing: layout 10's valve, whose best suggestion is a face of
-    // another part (segmentation's figure, not fitting's).
+    // A best suggestion on a face of another part (layout 10's valve) is segmentation's
+    // miss, not fitting's: counted apart, and only a few allowed.
     assert!(fig.off_part <= 2, "{} best suggestions off the part", fig.off_part);
     assert!(fig.wheel_axis_deg.len() >= 32, "only {} wheel cases", fig.wheel_axis_deg.len());
     assert!(median(&fig.wheel_axis_deg) <= 3.0, "median wheel axis error {:.2} deg", median(&fig.wheel_axis_deg));
@@ -258,8 +258,7 @@ fn wheels_and_hinges_from_edges_cpu() {
     // Every wheel's best revolute hypothesis is a circle, not a straight edge taken for a hinge.
     assert!(fig.wheel_radius_mm.iter().all(|r| r.is_finite()), "a wheel fitted without a circle");
     // Not one of the target figures, but a wheel turned about a centre off its axis falls
-    // short (the tasks' valve turned 0.87 of its goal about one 19 mm off): 1.0 mm at the time
-    // of writing, 5.2 mm when the centre came from a ring through the rim's seen surface.
+    // short of its goal (the figures are in docs/perception.md).
     assert!(
         median(&fig.wheel_offset_mm) <= 3.0,
         "median wheel centre {:.1} mm off the axis",
@@ -269,16 +268,14 @@ fn wheels_and_hinges_from_edges_cpu() {
     assert!(median(&fig.lever_axis_deg) <= 5.0, "median lever axis error {:.2} deg", median(&fig.lever_axis_deg));
     assert!(median(&fig.flap_axis_deg) <= 5.0, "median flap axis error {:.2} deg", median(&fig.flap_axis_deg));
     // Each case, not only the median: every lever, and every lid seen within 75 degrees of
-    // face-on, within 5 degrees (39 of 39 at the time of writing; 34 of 39 before chains
-    // were cut at corners and broken edges joined, and a lid's sides ranked below its back).
+    // face-on, within 5 degrees (a supervisor sees one case, not a median).
     let seen = fig.hinge_axis_deg.len() + fig.hinge_no_model - fig.flaps_edge_on;
     let within = fig.hinge_axis_deg.iter().filter(|&&e| e <= 5.0).count();
     assert_eq!(within, seen, "hinge axes within 5 deg in {within} of {seen} cases seen within 75 deg of face-on");
-    // A lid seen edge-on is a sliver along its free edge (0.11-0.48 IoU with the lid): its
-    // hinge, behind the sliver along the line of sight, is not seen. No model, which the
-    // supervisor sees, rather than an axis that looks as good as a right one: 9 of 9 at the
-    // time of writing (one had its sliver's plane 62 degrees off and was taken for a lever
-    // bar until a plane through the camera was tried against it).
+    // A lid seen edge-on is a sliver along its free edge: its hinge, behind the sliver along
+    // the line of sight, is not seen. No model, which the supervisor sees, rather than an
+    // axis that looks as good as a right one (a sliver's own plane is decided by noise, and
+    // may pass it for a lever bar).
     assert!(fig.flaps_edge_on >= 4, "only {} lids seen edge-on", fig.flaps_edge_on);
     assert_eq!(
         fig.flaps_edge_on_no_model,
@@ -287,10 +284,9 @@ fn wheels_and_hinges_from_edges_cpu() {
         fig.flaps_edge_on - fig.flaps_edge_on_no_model,
         fig.flaps_edge_on
     );
-    // And on the hinge, not on the free edge (the busy box's flaps show no hinge edge: 208-236
-    // mm off before the segment's far side was offered). 32 mm at the time of writing (72
-    // before edges were joined: a lid opened near 90 degrees is one plane with the box's back
-    // wall, whose top the segment takes in).
+    // And on the hinge, not on the free edge (the busy box's flaps show no hinge edge, so the
+    // segment's far side stands in). The bound leaves room for a lid opened near 90 degrees,
+    // one plane with the box's back wall, whose top the segment takes in.
     let worst = fig.hinge_offset_mm.iter().copied().fold(0.0, f64::max);
     assert!(worst <= 40.0, "a hinge line {worst:.0} mm from the true axis");
 }

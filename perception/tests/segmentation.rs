@@ -688,12 +688,10 @@ fn tasks_layout_suggestions_are_whole_parts(k: &dyn Kernels) {
     assert_eq!(checked, 5, "lever, valve, drawer, soda box and faucet are in view");
 }
 
-// The IoU target (docs/perception.md): the best suggestion reaches IoU 0.85
-// in at least 90% of the seeded cases. On the CPU 77 of 84 (92%): lever, faucet, soda box,
-// drawer 12/12, box flap and steering wheel 10, valve 9 (one valve hidden behind the soda
-// box, whose top ranks first).
-// The two flaps missed: one nearly closed (318 pixels, its edge faces apart) and one open 75
-// degrees over a box wall of its colour, whose band below the hinge joins it.
+// The IoU target (docs/perception.md, with the figures): the best suggestion reaches IoU 0.85
+// in at least 90% of the seeded cases. The hard cases are a valve hidden behind the soda box
+// (whose top ranks first), a flap nearly closed (a sliver, its edge faces apart) and a flap
+// opened over a box wall of its colour, whose band below the hinge joins it.
 #[test]
 fn busy_box_accuracy_cpu() {
     busy_box_accuracy(cpu(), 0.9)

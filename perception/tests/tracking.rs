@@ -465,9 +465,8 @@ fn lever_in_every_random_layout() {
 /// tracked on its top face alone (the segment the supervisor picks), then classified from
 /// its poses: the prismatic axis must come out vertical. Point-to-plane ICP on the top face
 /// alone sees the lift along the face's normal, and the face's position within its plane only
-/// by its outline. Before the surface smoothing the sensor's depth terraces locked and slid
-/// the face sideways as it rose: the axis came out 1.9-5.7 deg off in these six runs (0.3-1.6
-/// after).
+/// by its outline. The sensor's depth terraces, unless smoothed away, lock and slide the face
+/// sideways as it rises, which tilts the axis (the figures are in docs/perception.md).
 fn soda_box_lifted(seed: u64, speed_m_per_s: f64) -> f64 {
     use surrogate_perception::articulation::{ArticulationParams, JointClass, PoseSample, estimate_joint};
     let mut scene = Scene::busy_box(&surrogate_sim::BusyBoxParams::right_arm_reach()).expect("tasks layout");

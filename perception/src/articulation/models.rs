@@ -215,9 +215,9 @@ const MIN_REST_SAMPLES: usize = 10;
 /// Runs of at least [`MIN_REST_SAMPLES`] consecutive samples that stay within the noise model
 /// of the run's first (the robust cost's chi-square bound, on the difference of two samples).
 /// A part at rest has one configuration however long it rests: giving each sample its own
-/// cost the moving models `ln n` apiece, so a long rest around a short motion made the motion
-/// cheaper as outliers of "rigid" (a supervisor watching a part for seconds before the robot
-/// moves it). Each model then shares a run's configuration where that is the cheaper
+/// costs the moving models `ln n` apiece, so a long rest around a short motion would make the
+/// motion cheaper as outliers of "rigid" (a supervisor watching a part for seconds before the
+/// robot moves it). Each model then shares a run's configuration where that is the cheaper
 /// description ([`share_rest_configurations`]).
 pub(crate) fn rest_runs(track: &Track, noise: &Noise) -> Vec<std::ops::Range<usize>> {
     let n = track.len();

@@ -420,8 +420,7 @@ const TORUS_TUBE_RADIUS_M: std::ops::RangeInclusive<f64> = 0.003..=0.05;
 /// Residuals beyond this are down-weighted (Huber): a spoke's or hub's points near the rim.
 const TORUS_HUBER_M: f64 = 0.003;
 /// The torus's axis may turn this far from the outline circle's (whose plane an outline
-/// leaning out of it tilted by 7-8 degrees on the tasks' valve); beyond, the two are not one
-/// rim.
+/// leaning out of the rim's tilts by several degrees); beyond, the two are not one rim.
 const TORUS_MAX_TILT_RAD: f64 = 0.35;
 
 /// Fits a torus to surface points of a rim's tube, from a circle fitted to its outline

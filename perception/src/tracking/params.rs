@@ -112,8 +112,8 @@ impl Default for TrackerParams {
             // Every point of a Kinect-sized segment: voxel centroids blur the outline that
             // pins in-plane motion, and make even the first frame's fit inexact.
             voxel_leaf_m: 0.0,
-            // The 30 frames/s budget: a 7k-point drawer front thinned to this tracks as well
-            // (0.13 vs 0.11 deg median) at two thirds of the cost of 4000.
+            // The 30 frames/s budget: a 7k-point drawer front thinned to this tracks about as
+            // well as at 4000, for less cost (docs/perception.md).
             max_model_points: 2000,
             min_model_points: 30,
             max_iterations: 30,
@@ -121,7 +121,7 @@ impl Default for TrackerParams {
             translation_epsilon_m: 1e-5,
             rotation_epsilon_rad: 1e-4,
             // Constant velocity amplifies sliding along the weakly constrained in-plane
-            // directions of flat parts (measured: the turning lever is lost after ~35 frames).
+            // directions of flat parts, until the track of a turning lever is lost.
             prediction: Prediction::Hold,
             association: TrackAssociation::ProjectiveWindow,
             refine_point_to_point_iterations: 0,

@@ -17,9 +17,9 @@ const TELEOP_HOLDING_TARGET_RAD: f64 = 0.08;
 const TELEOP_MAX_STEP_RAD: f64 = 0.2;
 const TELEOP_MIN_STEP_RAD: f64 = 0.005;
 /// Where the hand closes on the part and at the path's end he settles every joint this
-/// close to its goal. Within `TELEOP_MIN_STEP_RAD` of each, the hand sat up to about 5 mm
-/// off the planned grasp and end, and the lever's push varied from 88% to 101% of its goal
-/// from run to run; a watching operator lines the hand up and pushes until the part is there.
+/// close to its goal. Within `TELEOP_MIN_STEP_RAD` of each, the hand would sit millimetres
+/// off the planned grasp and end, and a push fall short or overshoot by chance; a watching
+/// operator lines the hand up and pushes until the part is there.
 const TELEOP_FINAL_SETTLE_RAD: f64 = 0.001;
 /// Largest joint step of the fine staircase a cornered operator takes along the planned path.
 const TELEOP_FINE_RAD: f64 = 0.02;
@@ -54,8 +54,8 @@ impl Supervisor {
     pub(super) async fn teleop(&mut self, at: Attempt<'_>, report: &mut TaskReport) -> anyhow::Result<f64> {
         self.act(Action::SetAutonomy(AutonomyLevel::Approve as i32), false).await?;
         self.prepare_approved(at, report).await?;
-        // A path about the fitted axis (8 mm off on the valve) would hold the operator to
-        // the robot's error: the wheel turned 0.875 of its goal along one.
+        // A path about the fitted axis would hold the operator to the robot's error (a
+        // wheel turned about an axis off its own falls short of its goal).
         let (affordance, _) = Self::hand_affordance(at, report)?;
         let s = self.act(Action::SetAffordance(affordance), false).await?;
         let reach = s.plan.as_ref().map_or(0.0, |p| p.reachable_fraction);

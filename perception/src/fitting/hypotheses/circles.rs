@@ -167,7 +167,7 @@ const RIM_CENTRE_SECTORS: usize = 32;
 /// grazes the rim's tube, higher on one side than the other when seen from above, which moves
 /// a circle fitted to them by several millimetres (and a wheel turned about a wrong centre
 /// falls short of its goal). The seen surface all round is no better as a ring: it is the
-/// tube's near, upper side everywhere (8 mm off on the tasks layout's valve). A torus fitted
+/// tube's near, upper side everywhere, so a ring through it is off the axis too. A torus fitted
 /// to it has its centre and axis where the wheel's are; where the points are no tube, the
 /// ring's centre stands in and the outline's axis stays. The radius stays the edge's.
 pub(super) fn rim_centre(ctx: &Context, fit: &Circle3Fit) -> Option<Rim> {
@@ -210,17 +210,17 @@ pub(super) struct Rim {
 }
 
 /// Circles of one wheel from different outlines (outer, inner, a spoke's end) fit tubes of
-/// differing quality: a circle whose band held more spoke than rim settled on a tube 2.9 mm
-/// RMS and 13 mm off (the wheel turned 0.90 of its goal about it) where the rim's own fitted
-/// to 1.1 mm. Each circle takes the best-fitting tube that lies about its own axis.
+/// differing quality: a circle whose band holds more spoke than rim settles on a looser tube
+/// off the axis (and the wheel turned about it falls short), where the rim's own fits
+/// tightly. Each circle takes the best-fitting tube that lies about its own axis.
 pub(super) fn best_rims(circles: &[CircleCandidate], rims: &[Option<Rim>]) -> Vec<Option<Rim>> {
     circles
         .iter()
         .zip(rims)
         .map(|(c, own)| {
-            // A circle whose own band found no rim (a short arc of the inner outline, its
-            // centre 12-19 mm off on the tasks' valve, which then turned 0.89 of its goal)
-            // still takes the tube of another circle of the same wheel.
+            // A circle whose own band found no rim (a short arc of the inner outline, whose
+            // centre is unreliable, and a wheel turned about it falls short) still takes the
+            // tube of another circle of the same wheel.
             let reference = own.map_or(c.fit.center_m, |r| r.centre);
             let near = |t: &TorusFit| {
                 (t.center_m - reference).norm() <= 0.25 * c.fit.radius_m

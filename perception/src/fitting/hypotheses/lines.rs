@@ -159,9 +159,8 @@ pub(super) fn bowed(points: &[Vector3<f64>], fit: &LineFit) -> bool {
 }
 
 /// Largest angle between a piece and the line it joins: the direction of a piece a few
-/// centimetres long wanders by several degrees where the sensor's depth steps along it (10
-/// degrees between two pieces of one lid edge on the busy box); the union's straightness
-/// decides.
+/// centimetres long wanders by several degrees where the sensor's depth steps along it, and
+/// two pieces of one edge can differ by more; the union's straightness decides.
 const MERGE_PIECE_ANGLE_RAD: f64 = 15.0 * PI / 180.0;
 /// Farthest a piece's centroid may lie from the line it joins, before the union is tried.
 const MERGE_PIECE_DISTANCE_M: f64 = 0.025;

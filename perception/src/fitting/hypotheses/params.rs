@@ -151,13 +151,13 @@ impl Default for ModelFitParams {
             hinge_prior: 0.9,
             opposite_edge_prior: 0.9,
             near_hinge_factor: 0.8,
-            // On the busy box: lids seen closed or nearly so had a side edge taken for the
-            // hinge, 90 degrees off, at 1.0 (3 of 24 layouts); at 0.8 the back edge ranked
-            // first by 0.03-0.12.
+            // Low enough that a lid seen closed or nearly so, whose sides run along the line
+            // of sight, ranks its back edge clearly above a side edge (90 degrees off) for the
+            // hinge.
             along_sight_hinge_factor: 0.7,
             off_level_hinge_factor: 0.6,
-            // Above the tilt a level lid's plane comes out at (about 1 degree on the busy
-            // box), below the tasks' lid opened 0.1 rad.
+            // Above the tilt that noise gives a level lid's fitted plane, below the tasks' lid
+            // opened 0.1 rad.
             min_hinge_tilt_rad: 4_f64.to_radians(),
             lever_prior: 0.9,
             prismatic_prior: 0.7,
@@ -166,13 +166,13 @@ impl Default for ModelFitParams {
             merge_distance_m: 0.01,
             merge_radius_fraction: 0.1,
             max_hypotheses: 12,
-            // The Kinect drops pixels from 70 degrees and all of them by 82 (sim NoiseModel).
-            // On the busy box, every flap beyond this was fitted 90 degrees off or not at all
-            // (78-89 degrees; segments 0.16-0.48 IoU), every part fitted well was within 62.
+            // The Kinect drops pixels from 70 degrees and all of them by 82 (sim NoiseModel):
+            // beyond this a flap's segment is a sliver whose plane, extent and hinge the
+            // sensor hardly saw, so any axis fitted to it is a guess.
             max_incidence_rad: 75_f64.to_radians(),
-            // On the busy box: slivers of lids seen edge-on 1.00-1.05 (one of them had its
-            // plane 62 degrees off and was taken for a lever bar), lever bars 2.8-8.3, lids
-            // seen 28-77 degrees from face-on 9.5-26.
+            // A sliver seen edge-on fits a plane through the camera about as well as its own
+            // (a ratio near 1, its own plane then decided by noise and it may pass for a lever
+            // bar); parts whose plane the sensor saw fit the edge-on plane several times worse.
             min_edge_on_rms_ratio: 2.0,
         }
     }

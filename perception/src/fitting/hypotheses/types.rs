@@ -61,8 +61,8 @@ impl SegmentInfo {
     /// distance from the plane through the camera and the points' principal line, over the
     /// RMS from the segment's plane. Near 1, the points are a strip whose plane the data do
     /// not fix (a sliver of a part seen edge-on: its own plane fitted to a line of points
-    /// with the sensor's noise across it can come out 60 degrees off). `None` without points,
-    /// or when the principal line runs through the camera.
+    /// with the sensor's noise across it can come out tens of degrees off). `None` without
+    /// points, or when the principal line runs through the camera.
     pub fn edge_on_rms_ratio(&self) -> Option<f64> {
         let points = self.points_m.as_deref().filter(|p| p.len() >= 3)?;
         let line = crate::fitting::geometry::fit_line_3d(points).ok()?;

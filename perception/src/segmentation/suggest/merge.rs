@@ -105,7 +105,7 @@ fn in_one_slab(points: &[CloudPoint], idx: &[u32], slab_m: f64) -> bool {
 /// At most this fraction of an enclosed piece's outline may touch its encloser for
 /// [`merge_enclosed`] to join them. Spokes meet their rim only at their ends and show the
 /// background around the rest; a valve's hub, ringed by spokes of the rim's colour, touches
-/// it along up to 0.73 of its outline (measured on the busy box). An insert flush with its
+/// it along most of its outline but not all (the gaps between spokes). An insert flush with its
 /// frame (a drawer front in its cabinet, a panel of another colour) borders it all round and
 /// stays a part of its own.
 pub const MAX_ENCLOSED_CONTACT: f64 = 0.8;

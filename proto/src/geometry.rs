@@ -55,6 +55,13 @@ impl From<&Isometry3<f64>> for v1::Transform {
     }
 }
 
+/// A pose a peer of ours sent (well formed by construction); absent or invalid: the identity.
+/// Requests from outside are decoded with [`crate::convert::decode_transform`] instead, which
+/// refuses a bad one and names its field.
+pub fn isometry_or_identity(t: Option<&v1::Transform>) -> Isometry3<f64> {
+    t.and_then(|t| crate::convert::decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

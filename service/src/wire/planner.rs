@@ -1,8 +1,8 @@
 //! The planner service's messages: the driver's requests in domain types
 //! ([`crate::session::planner`]) encoded, the planner's answers decoded.
 
-use nalgebra::Isometry3;
-use surrogate_proto::convert::{decode_transform, encode_points};
+use surrogate_proto::convert::encode_points;
+use surrogate_proto::geometry::isometry_or_identity;
 use surrogate_proto::v1 as pb;
 
 use crate::session::planner::{
@@ -12,11 +12,6 @@ use crate::session::planner::{
 
 /// Base frame name on the wire (our PR2's planning base).
 pub const BASE_FRAME_ID: &str = "base_link";
-
-/// A pose from the planner (well formed by construction; absent or invalid: identity).
-pub fn isometry(t: Option<&pb::Transform>) -> Isometry3<f64> {
-    t.and_then(|t| decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
-}
 
 fn cloud(points: &[[f32; 3]], stamp: Option<prost_types::Timestamp>) -> pb::PointCloud2 {
     encode_points(points.len() as u32, 1, points, BASE_FRAME_ID, stamp)
@@ -44,7 +39,7 @@ pub fn encode_grasp_request(r: &GraspRequest) -> pb::PlanGraspsRequest {
 pub fn decode_grasp(g: &pb::GraspCandidate) -> GraspCandidate {
     GraspCandidate {
         index: g.index,
-        base_from_tool: isometry(g.base_from_tool.as_ref()),
+        base_from_tool: isometry_or_identity(g.base_from_tool.as_ref()),
         quality: g.quality,
         reason: g.reason.clone(),
         family: g.family.clone(),
@@ -118,7 +113,7 @@ pub fn decode_preview(r: &pb::PreviewResponse) -> MotionPreview {
         reachable_fraction: r.reachable_fraction,
         achieved: r.achieved,
         stop_reason: r.stop_reason.clone(),
-        tool_path: r.tool_path.iter().map(|t| isometry(Some(t))).collect(),
+        tool_path: r.tool_path.iter().map(|t| isometry_or_identity(Some(t))).collect(),
     }
 }
 

@@ -7,7 +7,7 @@ use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, JointKind, TaskPhase};
 
 use super::report::{angle_deg, distance_to_axis};
-use super::session::{Truth, last_event, pbv, v3};
+use super::session::{Truth, last_event};
 use super::view::{View, nearest_part_point};
 use super::{Attempt, PLAN_SHARE, Supervisor, Task, TaskReport};
 
@@ -41,10 +41,11 @@ impl Supervisor {
 
     /// The direction the part's grasp point should first move for the task.
     pub(super) fn intended_direction(task: &Task, truth: &Truth, at: &Point3<f64>) -> Vector3<f64> {
-        let axis = v3(truth.state.axis_direction_in_base.as_ref()).normalize() * task.goal.signum();
+        let axis =
+            Vector3::from(truth.state.axis_direction_in_base.unwrap_or_default()).normalize() * task.goal.signum();
         match truth.state.joint_kind() {
             JointKind::Revolute => {
-                let o = v3(truth.state.axis_origin_in_base.as_ref());
+                let o = Vector3::from(truth.state.axis_origin_in_base.unwrap_or_default());
                 let r = at.coords - o;
                 let t = axis.cross(&r);
                 if t.norm() > 1e-9 { t.normalize() } else { axis }
@@ -81,7 +82,7 @@ impl Supervisor {
         let on_part = |s: &pb::WorldState, view: &View| -> bool {
             let Some(i) = s.current_suggestion else { return false };
             let Some(g) = s.suggestions.get(i as usize) else { return false };
-            let c = Point3::from(v3(g.centroid.as_ref()));
+            let c = Point3::from(Vector3::from(g.centroid.unwrap_or_default()));
             view.pixel_of(&c).is_some_and(|(u, v)| {
                 (-3i32..=3).any(|du| {
                     (-3i32..=3).any(|dv| {
@@ -120,23 +121,24 @@ impl Supervisor {
         let a = s.affordance.context("no affordance")?;
         report.hypothesis =
             s.chosen_hypothesis.and_then(|i| s.hypotheses.get(i as usize)).map(|h| h.description.clone());
-        let axis = v3(a.axis_direction_in_base.as_ref());
-        report.axis_error_deg = Some(angle_deg(&axis, &v3(truth.state.axis_direction_in_base.as_ref())));
+        let axis = Vector3::from(a.axis_direction_in_base.unwrap_or_default());
+        report.axis_error_deg =
+            Some(angle_deg(&axis, &Vector3::from(truth.state.axis_direction_in_base.unwrap_or_default())));
         if want == JointKind::Revolute {
             report.axis_offset_m = Some(distance_to_axis(
-                &v3(a.axis_point_in_base.as_ref()),
-                &v3(truth.state.axis_origin_in_base.as_ref()),
-                &v3(truth.state.axis_direction_in_base.as_ref()),
+                &Vector3::from(a.axis_point_in_base.unwrap_or_default()),
+                &Vector3::from(truth.state.axis_origin_in_base.unwrap_or_default()),
+                &Vector3::from(truth.state.axis_direction_in_base.unwrap_or_default()),
             ));
         }
         // Grasp point and direction: he drags the grasp point where he wants the hand and
         // flips the force if it points the wrong way (one adjustment for both).
-        let proposed = Point3::from(v3(a.grasp_point_in_base.as_ref()));
+        let proposed = Point3::from(Vector3::from(a.grasp_point_in_base.unwrap_or_default()));
         let grasp = match task.grasp_hint_m.filter(|_| task.approve_moves_grasp) {
             Some(h) => nearest_part_point(view, &truth.target_labels, &Point3::from(h)).unwrap_or(proposed),
             None => proposed,
         };
-        let force = v3(a.force_direction_in_base.as_ref());
+        let force = Vector3::from(a.force_direction_in_base.unwrap_or_default());
         let intended = Self::intended_direction(task, truth, &grasp);
         let moved = (grasp - proposed).norm() > 0.01;
         let flip = force.dot(&intended) < 0.0;
@@ -146,8 +148,8 @@ impl Supervisor {
             s = self
                 .act(
                     Action::AdjustGrasp(pb::AdjustGrasp {
-                        grasp_point_in_base: Some(pbv(&grasp.coords)),
-                        force_direction_in_base: Some(pbv(&force)),
+                        grasp_point_in_base: Some(grasp.coords.into()),
+                        force_direction_in_base: Some(force.into()),
                     }),
                     true,
                 )

@@ -7,7 +7,7 @@ use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, JointKind, TaskPhase};
 
 use super::report::{angle_deg, distance_to_axis};
-use super::session::{last_event, pbv, v3};
+use super::session::last_event;
 use super::view::{View, nearest_part_point, part_centre};
 use super::{Attempt, PLAN_SHARE, Supervisor, TaskReport};
 
@@ -62,7 +62,9 @@ impl Supervisor {
             .enumerate()
             // The view greys out what the arm cannot reach.
             .filter(|(_, g)| g.reachable)
-            .map(|(i, g)| (i, g.quality - 4.0 * (v3(g.position_in_base.as_ref()) - grasp.coords).norm()))
+            .map(|(i, g)| {
+                (i, g.quality - 4.0 * (Vector3::from(g.position_in_base.unwrap_or_default()) - grasp.coords).norm())
+            })
             .collect();
         order.sort_by(|a, b| b.1.total_cmp(&a.1));
         let mut last_try = match s.grasps.iter().find(|g| !g.reachable) {
@@ -99,24 +101,27 @@ impl Supervisor {
             None => part_centre(view, &truth.target_labels),
         }
         .context("no depth on the part")?;
-        let axis_true = v3(truth.state.axis_direction_in_base.as_ref()).normalize();
+        let axis_true = Vector3::from(truth.state.axis_direction_in_base.unwrap_or_default()).normalize();
         let tilt = Unit::new_normalize(axis_true.cross(&Vector3::new(0.3, 0.5, 0.8)).normalize());
         let axis = UnitQuaternion::from_axis_angle(&tilt, 2f64.to_radians()) * axis_true;
-        let origin = v3(truth.state.axis_origin_in_base.as_ref()) + tilt.into_inner() * 0.005;
+        let origin = Vector3::from(truth.state.axis_origin_in_base.unwrap_or_default()) + tilt.into_inner() * 0.005;
         let force = Self::intended_direction(task, truth, &grasp);
         let joint = truth.state.joint_kind();
         report.axis_error_deg = Some(angle_deg(&axis, &axis_true));
         if joint == JointKind::Revolute {
-            report.axis_offset_m =
-                Some(distance_to_axis(&origin, &v3(truth.state.axis_origin_in_base.as_ref()), &axis_true));
+            report.axis_offset_m = Some(distance_to_axis(
+                &origin,
+                &Vector3::from(truth.state.axis_origin_in_base.unwrap_or_default()),
+                &axis_true,
+            ));
         }
         let asked = (report.goal_value - report.start_value).abs();
         let affordance = pb::Affordance {
             joint: joint as i32,
-            axis_point_in_base: Some(pbv(&origin)),
-            axis_direction_in_base: Some(pbv(&axis)),
-            grasp_point_in_base: Some(pbv(&grasp.coords)),
-            force_direction_in_base: Some(pbv(&force)),
+            axis_point_in_base: Some(origin.into()),
+            axis_direction_in_base: Some(axis.into()),
+            grasp_point_in_base: Some(grasp.coords.into()),
+            force_direction_in_base: Some(force.into()),
             goal: asked,
         };
         Ok((affordance, grasp))

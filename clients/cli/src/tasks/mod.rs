@@ -24,8 +24,9 @@ use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::{self as pb, AutonomyLevel, TaskPhase};
 use tonic::transport::Channel;
 
+use nalgebra::Vector3;
 use report::angle_deg;
-use session::{Truth, v3};
+use session::Truth;
 use view::View;
 
 pub use catalogue::{TASKS, Task, select_tasks};
@@ -156,10 +157,10 @@ impl Supervisor {
         report.reason = end.events.last().map(|e| e.text.clone()).unwrap_or_default();
         if let Some(e) = &end.estimate {
             report.estimate_class = Some(e.class_name.clone());
-            let axis = v3(e.axis_direction_in_base.as_ref());
+            let axis = Vector3::from(e.axis_direction_in_base.unwrap_or_default());
             if axis.norm() > 0.5 {
                 report.estimate_axis_error_deg =
-                    Some(angle_deg(&axis, &v3(truth.state.axis_direction_in_base.as_ref())));
+                    Some(angle_deg(&axis, &Vector3::from(truth.state.axis_direction_in_base.unwrap_or_default())));
             }
         }
         let (after, _) = self.truth(task.mechanism).await?;

@@ -4,7 +4,8 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
-use nalgebra::{Isometry3, Vector3};
+
+use surrogate_proto::geometry::isometry_or_identity;
 use surrogate_proto::v1::command_request::Action;
 use surrogate_proto::v1::frame_service_client::FrameServiceClient;
 use surrogate_proto::v1::session_service_client::SessionServiceClient;
@@ -38,19 +39,6 @@ pub struct Supervisor {
     heartbeat: Option<tokio::task::JoinHandle<()>>,
     /// Why the robot refused the last joint step (teleoperation), for a report that gets stuck.
     pub(super) last_refusal: String,
-}
-
-pub(super) fn v3(v: Option<&pb::Vector3>) -> Vector3<f64> {
-    v.map_or_else(Vector3::zeros, |v| Vector3::new(v.x, v.y, v.z))
-}
-
-pub(super) fn pbv(v: &Vector3<f64>) -> pb::Vector3 {
-    pb::Vector3 { x: v.x, y: v.y, z: v.z }
-}
-
-/// A pose from the service (absent or invalid: identity).
-fn isometry(t: Option<&pb::Transform>) -> Isometry3<f64> {
-    t.and_then(|t| surrogate_proto::convert::decode_transform(t, "pose").ok()).unwrap_or_else(Isometry3::identity)
 }
 
 /// The true mechanism and its part labels, from GetScene.
@@ -234,7 +222,7 @@ impl Supervisor {
             labels,
             depth_m,
             k: [k[0], k[4], k[2], k[5]],
-            base_from_camera: isometry(f.base_from_camera.as_ref()),
+            base_from_camera: isometry_or_identity(f.base_from_camera.as_ref()),
         })
     }
 

@@ -457,8 +457,8 @@ export class Panels {
     b.hidden = n === 0;
     b.textContent =
       `${n} other Surrogate tab${n === 1 ? " is" : "s are"} open in this browser. Over plain http a browser ` +
-      "keeps 6 connections to the service and each tab streams on 3: use one tab per browser window profile " +
-      "(or serve over TLS), or views stall.";
+      "keeps 6 connections to the service and each tab streams on 3: use one tab per browser profile, " +
+      "or views stall.";
   }
 
   robot(text: string): void {

@@ -117,7 +117,9 @@ pub struct RecordingWriter {
     dir: PathBuf,
     tum: TumWriter,
     truth: BufWriter<File>,
+    truth_path: PathBuf,
     labels_index: BufWriter<File>,
+    labels_index_path: PathBuf,
     poses: Vec<TumPose>,
 }
 
@@ -137,7 +139,15 @@ impl RecordingWriter {
             writeln!(labels_index, "# timestamp filename")
         })()
         .map_err(io(&index_path))?;
-        Ok(Self { dir: dir.to_owned(), tum, truth, labels_index, poses: Vec::new() })
+        Ok(Self {
+            dir: dir.to_owned(),
+            tum,
+            truth,
+            truth_path,
+            labels_index,
+            labels_index_path: index_path,
+            poses: Vec::new(),
+        })
     }
 
     /// Writes one frame at the truth's time: depth in metres, rgb8 and the part labels, all
@@ -156,15 +166,13 @@ impl RecordingWriter {
         // TUM names files by their timestamp with 6 decimals.
         let name = format!("{t:.6}.png");
         tum::write_png_u16(self.dir.join(LABELS_DIR).join(&name), width, height, labels)?;
-        let index_path = self.dir.join("labels.txt");
-        writeln!(self.labels_index, "{t:.6} {LABELS_DIR}/{name}").map_err(io(&index_path))?;
-        let truth_path = self.dir.join(TRUTH_FILE);
+        writeln!(self.labels_index, "{t:.6} {LABELS_DIR}/{name}").map_err(io(&self.labels_index_path))?;
         serde_json::to_writer(&mut self.truth, truth).map_err(|source| RecordingError::Json {
-            path: truth_path.clone(),
+            path: self.truth_path.clone(),
             line: None,
             source,
         })?;
-        self.truth.write_all(b"\n").map_err(io(&truth_path))?;
+        self.truth.write_all(b"\n").map_err(io(&self.truth_path))?;
         self.poses.push(TumPose {
             timestamp_s: t,
             translation: truth.base_from_camera.translation,
@@ -173,16 +181,11 @@ impl RecordingWriter {
         Ok(())
     }
 
-    /// Frames written so far.
-    pub fn frames(&self) -> u64 {
-        self.poses.len() as u64
-    }
-
     /// Ends the recording with its description.
     pub fn finish(mut self, meta: &RecordingMeta) -> Result<(), RecordingError> {
         self.tum.finish()?;
-        self.truth.flush().map_err(io(&self.dir.join(TRUTH_FILE)))?;
-        self.labels_index.flush().map_err(io(&self.dir.join("labels.txt")))?;
+        self.truth.flush().map_err(io(&self.truth_path))?;
+        self.labels_index.flush().map_err(io(&self.labels_index_path))?;
         tum::write_groundtruth(self.dir.join("groundtruth.txt"), &self.poses)?;
         let path = self.dir.join(META_FILE);
         let text = serde_json::to_string_pretty(meta).map_err(|source| RecordingError::Json {

@@ -3,7 +3,7 @@
 //! `Transform` from a request checks it and names the field, so that stays
 //! [`crate::convert::decode_transform`].
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::v1;
 
@@ -53,6 +53,13 @@ impl From<&Isometry3<f64>> for v1::Transform {
     fn from(iso: &Isometry3<f64>) -> Self {
         crate::convert::encode_transform(iso)
     }
+}
+
+/// An isometry from plain numbers: a translation, metres, and a quaternion (x, y, z, w),
+/// normalised here.
+pub fn isometry_from_xyzw(translation: [f64; 3], rotation_xyzw: [f64; 4]) -> Isometry3<f64> {
+    let [x, y, z, w] = rotation_xyzw;
+    Isometry3::from_parts(Vector3::from(translation).into(), UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)))
 }
 
 /// A pose a peer of ours sent (well formed by construction); absent or invalid: the identity.

@@ -199,6 +199,7 @@ impl PerceptionService for PerceptionApi {
         req: Request<FitJointModelRequest>,
     ) -> Result<Response<FitJointModelResponse>, Status> {
         let req = req.into_inner();
+        // A missing selection is said before a bad field, as it always was.
         self.sessions().get(req.selection_id)?;
         let method = pw::decode_circle_method(req.circle_method)?;
         let outcome = PerceptionApi::fit_joint_model(self, req.selection_id, req.use_selection, method).await?;
@@ -212,6 +213,7 @@ impl PerceptionService for PerceptionApi {
         req: Request<TrackSegmentRequest>,
     ) -> Result<Response<Self::TrackSegmentStream>, Status> {
         let req = req.into_inner();
+        // A missing selection is said before a bad field, as it always was.
         self.sessions().get(req.selection_id)?;
         let track = pw::decode_track_request(&req)?;
         let events = PerceptionApi::track_segment(self, track).await?;

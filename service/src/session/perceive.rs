@@ -3,9 +3,10 @@
 //! rebuilds the selection, and GetSelection shows it. All in domain types, straight on
 //! [`PerceptionApi`]; the world model hears of each result as an [`Update`].
 
-use nalgebra::{Isometry3, Point3 as NPoint3, UnitQuaternion, Vector3 as NVector3};
+use nalgebra::{Isometry3, Point3 as NPoint3, Vector3 as NVector3};
 use surrogate_perception::fitting::CircleMethod;
 use surrogate_perception::segmentation::SuggestParams;
+use surrogate_proto::geometry::isometry_from_xyzw;
 use surrogate_proto::v1 as pb;
 use surrogate_session::{
     Affordance, AutonomyLevel, HypothesisSummary, JointKind, PixelRect, SelectOp, Session, SuggestionSummary, Update,
@@ -26,13 +27,9 @@ const DEFAULT_PRISMATIC_GOAL_M: f64 = 0.10;
 
 /// The view a GUI drew its rectangle in, as perception takes it.
 fn select_view(v: &ViewCamera) -> SelectView {
-    let [x, y, z, w] = v.view_from_camera_rotation_xyzw;
     SelectView {
         intrinsics: Some(v.intrinsics),
-        view_from_camera: Isometry3::from_parts(
-            NVector3::from(v.view_from_camera_translation_m).into(),
-            UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
-        ),
+        view_from_camera: isometry_from_xyzw(v.view_from_camera_translation_m, v.view_from_camera_rotation_xyzw),
     }
 }
 

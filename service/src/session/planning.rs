@@ -119,7 +119,7 @@ impl Robot {
         let robot = self.link.clone();
         let state = self.session.snapshot();
         let GraspRegion { points: segment, normal, touchable } = self.grasp_region_in_base(&state)?;
-        let seg: Vec<[f32; 3]> = segment.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+        let seg: Vec<[f32; 3]> = segment.iter().map(wire_point).collect();
         // Reach is checked against the scene the approaches will be planned in.
         let scene = self.scene_in_base(&touchable).await?;
         let req = GraspRequest {

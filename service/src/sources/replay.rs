@@ -15,7 +15,6 @@ use surrogate_sim::FrameTruth;
 use tokio::sync::watch;
 
 use crate::frames::{Frame, FrameStore, Payload};
-use crate::wire::frames::isometry_of_pose;
 use surrogate_formats::recording::{self, RecordingMeta};
 
 /// Settings of file replay.
@@ -158,7 +157,7 @@ impl SequenceReplay {
                 rgb: f.rgb,
                 labels,
             },
-            base_from_camera: self.meta.as_ref().map(|m| isometry_of_pose(&m.base_from_camera)),
+            base_from_camera: self.meta.as_ref().map(|m| m.base_from_camera.to_isometry()),
             truth: self.truth.as_ref().map(|t| Arc::new(t[index].clone())),
         })
     }

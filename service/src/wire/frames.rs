@@ -5,7 +5,6 @@
 use std::sync::Arc;
 
 use bytes::Bytes;
-use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternion, Vector3 as NVector3};
 use surrogate_compute::CloudPoint;
 use surrogate_proto::convert::{self, ConversionError};
 use surrogate_proto::v1::{
@@ -320,14 +319,6 @@ pub fn joint_kind(kind: surrogate_sim::JointKind) -> PbJointKind {
     }
 }
 
-pub fn isometry_of_pose(p: &surrogate_sim::Pose) -> Isometry3<f64> {
-    let [x, y, z, w] = p.rotation_xyzw;
-    Isometry3::from_parts(
-        Translation3::from(NVector3::from(p.translation)),
-        UnitQuaternion::from_quaternion(NQuaternion::new(w, x, y, z)),
-    )
-}
-
 pub fn encode_mechanism(m: &surrogate_sim::MechanismTruth) -> pb::MechanismState {
     pb::MechanismState {
         name: m.name.clone(),
@@ -336,7 +327,7 @@ pub fn encode_mechanism(m: &surrogate_sim::MechanismTruth) -> pb::MechanismState
         joint_value: m.joint_value,
         lower: m.lower,
         upper: m.upper,
-        base_from_moving: Some(convert::encode_transform(&isometry_of_pose(&m.base_from_moving))),
+        base_from_moving: Some(convert::encode_transform(&m.base_from_moving.to_isometry())),
         axis_origin_in_base: Some(m.axis_origin_in_base.into()),
         axis_direction_in_base: Some(m.axis_direction_in_base.into()),
     }

@@ -1,7 +1,7 @@
 //! SessionService on the wire: commands decoded into the world model's [`Command`]s (bad
 //! fields named), the world state encoded for every watcher.
 
-use nalgebra::{Isometry3, Vector3 as NVector3};
+use surrogate_proto::geometry::isometry_from_xyzw;
 use surrogate_proto::v1::{self as pb, command_request::Action};
 use surrogate_session::{
     Affordance, AutonomyLevel, Command, CommandKind, JointKind, Phase, PixelRect, SelectOp, ViewCamera, WorldState,
@@ -38,11 +38,7 @@ pub fn decode_view(v: &pb::ViewCamera) -> Result<ViewCamera, ServiceError> {
 }
 
 pub fn encode_view(v: &ViewCamera) -> pb::ViewCamera {
-    let [x, y, z, w] = v.view_from_camera_rotation_xyzw;
-    let iso = Isometry3::from_parts(
-        NVector3::from(v.view_from_camera_translation_m).into(),
-        nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
-    );
+    let iso = isometry_from_xyzw(v.view_from_camera_translation_m, v.view_from_camera_rotation_xyzw);
     pb::ViewCamera {
         camera_info: Some(pb::CameraInfo {
             width: v.intrinsics.width,
